@@ -1,0 +1,5 @@
+import sys
+
+from sparsewalk.cli import main
+
+sys.exit(main())

@@ -1,0 +1,37 @@
+"""Running mean / std observation normalisation."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class RunningNorm(nn.Module):
+    """Normalises (B, D) inputs with running statistics (Chan et al. parallel update).
+
+    Statistics update only in training mode, via :meth:`update`; they are buffers, so they are saved in
+    the module's state dict and exported with the policy.
+    """
+
+    def __init__(self, dim: int, eps: float = 1e-2, clip: float = 5.0) -> None:
+        super().__init__()
+        self.eps, self.clip = eps, clip
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        b = x.shape[0]
+        if b == 0:
+            return
+        bm, bv = x.mean(0), x.var(0, unbiased=False)
+        tot = self.count + b
+        delta = bm - self.mean
+        w = float(b / tot)
+        self.mean += delta * w
+        self.var.copy_((self.var * (1 - w) + bv * w + delta.square() * w * (1 - w)))
+        self.count.copy_(tot)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ((x - self.mean) / torch.sqrt(self.var + self.eps)).clamp(-self.clip, self.clip)

@@ -1,0 +1,98 @@
+"""PPO update: clipped surrogate, (clipped) value loss, entropy, adaptive learning rate on KL."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from sparsewalk.algo.actor_critic import ActorCritic
+from sparsewalk.algo.storage import RolloutStorage
+from sparsewalk.config import PPOConfig
+
+
+@dataclass
+class PPOLoss:
+    total: torch.Tensor
+    surrogate: torch.Tensor
+    value: torch.Tensor
+    entropy: torch.Tensor
+
+
+def ppo_loss(
+    log_probs: torch.Tensor,
+    old_log_probs: torch.Tensor,
+    advantages: torch.Tensor,
+    values: torch.Tensor,
+    old_values: torch.Tensor,
+    returns: torch.Tensor,
+    entropy: torch.Tensor,
+    cfg: PPOConfig,
+) -> PPOLoss:
+    """The PPO objective on (B,) tensors; ``total`` is minimised."""
+    ratio = torch.exp(log_probs - old_log_probs)
+    surr = -torch.min(advantages * ratio, advantages * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
+    if cfg.value_clip:
+        clipped = old_values + (values - old_values).clamp(-cfg.clip, cfg.clip)
+        value_loss = torch.max((values - returns).square(), (clipped - returns).square()).mean()
+    else:
+        value_loss = (values - returns).square().mean()
+    ent = entropy.mean()
+    total = surr + cfg.value_coef * value_loss - cfg.entropy_coef * ent
+    return PPOLoss(total, surr, value_loss, ent)
+
+
+class PPO:
+    """Owns the optimiser and runs the update over a filled :class:`RolloutStorage`."""
+
+    def __init__(self, policy: ActorCritic, cfg: PPOConfig) -> None:
+        self.policy = policy
+        self.cfg = cfg
+        self.learning_rate = cfg.learning_rate
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
+
+    def update(self, storage: RolloutStorage, gen: torch.Generator) -> dict[str, float]:
+        cfg = self.cfg
+        stats = {"loss/surrogate": 0.0, "loss/value": 0.0, "loss/entropy": 0.0, "ppo/kl": 0.0}
+        n = 0
+        for mb in storage.minibatches(cfg.minibatches, cfg.epochs, gen):
+            adv = mb["advantages"]
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            dist = self.policy.distribution(mb["actor_obs"])
+            log_probs = dist.log_prob(mb["actions"]).sum(-1)
+            values = self.policy.value(mb["critic_obs"])
+            loss = ppo_loss(log_probs, mb["log_probs"], adv, values, mb["values"], mb["returns"],
+                            dist.entropy().sum(-1), cfg)
+
+            with torch.no_grad():
+                sigma, mu = dist.stddev, dist.mean
+                kl = (torch.log(sigma / mb["sigma"]) + (mb["sigma"].square() + (mb["mu"] - mu).square())
+                      / (2 * sigma.square()) - 0.5).sum(-1).mean()
+            if cfg.schedule == "adaptive":
+                if kl > 2 * cfg.desired_kl:
+                    self.learning_rate = max(1e-5, self.learning_rate / 1.5)
+                elif 0 < kl < cfg.desired_kl / 2:
+                    self.learning_rate = min(1e-2, self.learning_rate * 1.5)
+                for group in self.optimizer.param_groups:
+                    group["lr"] = self.learning_rate
+
+            self.optimizer.zero_grad()
+            loss.total.backward()
+            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            self.optimizer.step()
+            stats["loss/surrogate"] += loss.surrogate.item()
+            stats["loss/value"] += loss.value.item()
+            stats["loss/entropy"] += loss.entropy.item()
+            stats["ppo/kl"] += kl.item()
+            n += 1
+        out = {k: v / max(n, 1) for k, v in stats.items()}
+        out["ppo/learning_rate"] = self.learning_rate
+        out["ppo/action_std"] = self.policy.log_std.exp().mean().item()
+        return out
+
+    def state_dict(self) -> dict:
+        return {"optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate}
+
+    def load_state_dict(self, st: dict) -> None:
+        self.optimizer.load_state_dict(st["optimizer"])
+        self.learning_rate = st["learning_rate"]

@@ -1,0 +1,226 @@
+"""The ``sparsewalk`` command: train, eval, play and bench.
+
+Configs are parsed only here. ``--preset`` picks the defaults; every config field can then be overridden
+with its dotted name (for example ``--env.num-envs 512`` or ``--train.max-iterations 100``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from sparsewalk.config import PRESETS, Config, ConfigError, get_preset
+
+USAGE = """usage: sparsewalk {train,eval,play,bench} [OPTIONS]
+
+Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
+
+commands:
+  train   train a policy (PPO, asymmetric actor-critic); resumable
+  eval    score a checkpoint; last line: vx_err=... yaw_err=... fall_rate=...
+  play    roll a checkpoint out and write a video (MP4 or GIF), rendered offscreen
+  bench   throughput benchmarks; `bench env` last line: env_steps_per_s=... physics_steps_per_s=... ratio=...
+
+`sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainCommand:
+    """Train a policy with PPO. Checkpoints, the resolved config, metrics.jsonl and TensorBoard logs go to
+    --train.run-dir. Every --preset default below can be overridden."""
+
+    cfg: Annotated[Config, tyro.conf.arg(name="")]
+    resume: bool = False
+    """Continue the run in --train.run-dir exactly from its last checkpoint (iteration, optimiser,
+    normalisers, RNG and env states). Only --train.max-iterations may differ from the saved config."""
+    quiet: bool = False
+    """Hide the progress bar."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvalCommand:
+    """Score a checkpoint on flat ground: mean |vx - cmd| over forward commands in [0.3, 1.5] m/s, mean
+    |wz - cmd| over turning commands, and the fall rate. Writes JSON and Markdown reports."""
+
+    checkpoint: str
+    """Path of a checkpoint (policy.pt or checkpoint.pt) written by `sparsewalk train`."""
+    preset: str | None = None
+    """If given, the checkpoint must have been trained with this preset."""
+    episodes: int = 256
+    """Episodes to run (one robot each, run in parallel)."""
+    seed: int = 1
+    """Seed of the eval env (commands, noise, initial states)."""
+    settle_s: float = 1.0
+    """Seconds after each command change left out of the tracking errors."""
+    randomize: bool = False
+    """Apply the training domain randomisation (and pushes) during eval."""
+    noise: bool = True
+    """Add the training observation noise during eval."""
+    out: str | None = None
+    """Report path prefix (writes PREFIX.json and PREFIX.md); default: eval_report next to the checkpoint."""
+    quiet: bool = False
+    """Hide the progress bar."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlayCommand:
+    """Roll a checkpoint out in one env with a fixed command and write a video, rendered offscreen with
+    MuJoCo (EGL or OSMesa)."""
+
+    checkpoint: str
+    """Path of a checkpoint written by `sparsewalk train`."""
+    out: str = "play.mp4"
+    """Output video (.mp4 or .gif)."""
+    seconds: float = 10.0
+    """Length of the clip [s]."""
+    vx: float = 1.0
+    """Forward velocity command [m/s] for the first half of the clip."""
+    yaw: float = 0.8
+    """Yaw-rate command [rad/s] for the second half (with vx = 0)."""
+    fps: int = 25
+    """Frames per second of the video (the control runs at 50 Hz)."""
+    width: int = 640
+    """Frame width [px]."""
+    height: int = 360
+    """Frame height [px]."""
+    seed: int = 0
+    """Seed of the env."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchEnvCommand:
+    """Env control steps/s of the full env (observations, rewards, resets, randomisation) and of bare
+    batched physics of the same model with the same threads, measured alternately in one run."""
+
+    preset: str = "flat_blind"
+    """Preset whose env is measured."""
+    num_envs: int = 1024
+    """Parallel envs."""
+    steps: int = 100
+    """Control steps per timed run."""
+    repeats: int = 5
+    """Timed runs of each kind; medians are reported."""
+    threads: int = 0
+    """Physics and torch threads; 0 uses every core."""
+
+
+def _preset_from_argv(argv: list[str]) -> str:
+    for i, a in enumerate(argv):
+        if a == "--preset" and i + 1 < len(argv):
+            return argv[i + 1]
+        if a.startswith("--preset="):
+            return a.split("=", 1)[1]
+    return "flat_blind"
+
+
+def _train(argv: list[str]) -> int:
+    base = get_preset(_preset_from_argv(argv))
+    cmd = tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train")
+    get_preset(cmd.cfg.preset)
+    from sparsewalk.train.trainer import Trainer
+
+    trainer = Trainer(cmd.cfg, resume=cmd.resume, quiet=cmd.quiet)
+    print(f"run dir: {trainer.run_dir}  iteration {trainer.iteration}/{cmd.cfg.train.max_iterations}", file=sys.stderr)
+    trainer.learn()
+    print(f"checkpoint: {trainer.run_dir / 'checkpoint.pt'}  policy: {trainer.run_dir / 'policy.pt'}")
+    print(f"iterations={trainer.iteration} env_steps={trainer.env_steps} train_wall_s={trainer.wall_time:.0f}")
+    return 0
+
+
+def _eval(argv: list[str]) -> int:
+    cmd = tyro.cli(EvalCommand, args=argv, prog="sparsewalk eval")
+    if cmd.episodes <= 0:
+        raise ConfigError(f"invalid value --episodes={cmd.episodes}: allowed an integer >= 1")
+    if cmd.settle_s < 0:
+        raise ConfigError(f"invalid value --settle-s={cmd.settle_s}: allowed >= 0")
+    from sparsewalk.eval.locomotion import evaluate_locomotion, write_report
+    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+    from sparsewalk.train.trainer import set_threads
+
+    set_threads(0)
+    policy, cfg, payload = load_policy(cmd.checkpoint, cmd.preset)
+    report = evaluate_locomotion(
+        deterministic_actor(policy), cfg, episodes=cmd.episodes, seed=cmd.seed, settle_s=cmd.settle_s,
+        randomize=cmd.randomize, noise=cmd.noise, progress=not cmd.quiet, checkpoint=cmd.checkpoint,
+        iteration=payload["iteration"], env_steps=payload["env_steps"],
+    )
+    prefix = Path(cmd.out) if cmd.out else Path(cmd.checkpoint).with_name("eval_report")
+    jp, mp = write_report(report, prefix)
+    print(report.markdown())
+    print(f"wrote {jp} and {mp}")
+    print(report.last_line())
+    return 0
+
+
+def _play(argv: list[str]) -> int:
+    cmd = tyro.cli(PlayCommand, args=argv, prog="sparsewalk play")
+    if cmd.seconds <= 0 or cmd.fps <= 0 or cmd.width <= 0 or cmd.height <= 0:
+        raise ConfigError("invalid play option: --seconds, --fps, --width and --height must be > 0")
+    if Path(cmd.out).suffix.lower() not in (".mp4", ".gif"):
+        raise ConfigError(f"invalid value --out={cmd.out!r}: allowed a path ending in .mp4 or .gif")
+    from sparsewalk.eval.play import play
+
+    path = play(cmd.checkpoint, cmd.out, seconds=cmd.seconds, vx=cmd.vx, yaw=cmd.yaw, fps=cmd.fps,
+                width=cmd.width, height=cmd.height, seed=cmd.seed)
+    print(f"wrote {path}")
+    return 0
+
+
+def _bench(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: sparsewalk bench {env} [OPTIONS]\n\n  env   env vs bare-physics throughput\n\n"
+              "`sparsewalk bench env --help` documents its options.")
+        return 0 if argv else 2
+    what, rest = argv[0], argv[1:]
+    if what != "env":
+        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env']")
+    cmd = tyro.cli(BenchEnvCommand, args=rest, prog="sparsewalk bench env")
+    import os
+
+    from sparsewalk.bench import bench_env, with_num_envs
+    from sparsewalk.train.trainer import set_threads
+
+    base = get_preset(cmd.preset)
+    if cmd.num_envs <= 0 or cmd.steps <= 0 or cmd.repeats <= 0:
+        raise ConfigError("invalid bench option: --num-envs, --steps and --repeats must be >= 1")
+    cfg = with_num_envs(base, cmd.num_envs)
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads))
+    set_threads(cmd.threads)
+    r = bench_env(cfg, steps=cmd.steps, repeats=cmd.repeats)
+    print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
+          f"{cmd.repeats} runs x {cmd.steps} control steps")
+    print("env runs (steps/s):     " + " ".join(f"{x:.0f}" for x in r["runs_env"]))
+    print("physics runs (steps/s): " + " ".join(f"{x:.0f}" for x in r["runs_physics"]))
+    print(f"env_steps_per_s={r['env_steps_per_s']:.0f} physics_steps_per_s={r['physics_steps_per_s']:.0f} "
+          f"ratio={r['ratio']:.3f}")
+    return 0
+
+
+COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"sparsewalk: unknown command {name!r}: allowed {sorted(COMMANDS)}", file=sys.stderr)
+        return 2
+    from sparsewalk.train.checkpoint import CheckpointError
+
+    try:
+        return COMMANDS[name](rest)
+    except (ConfigError, CheckpointError) as e:
+        print(f"sparsewalk {name}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,368 @@
+"""Configuration schema.
+
+Every config is a frozen, keyword-only dataclass. ``__post_init__`` only validates: a wrong value raises
+:class:`ConfigError` naming the field and the allowed range. Variants are built with
+``dataclasses.replace`` in :mod:`sparsewalk.config.presets`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+
+class ConfigError(ValueError):
+    """A config value is out of its allowed range."""
+
+
+def _check(cond: bool, name: str, value: Any, allowed: str) -> None:
+    if not cond:
+        raise ConfigError(f"invalid config value {name}={value!r}: allowed {allowed}")
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        _check(isinstance(v, (int, float)) and v > 0 and math.isfinite(v), f"{type(obj).__name__}.{n}", v, "> 0")
+
+
+def _non_negative(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        _check(isinstance(v, (int, float)) and v >= 0 and math.isfinite(v), f"{type(obj).__name__}.{n}", v, ">= 0")
+
+
+def _range(obj: Any, name: str, lo_min: float = -math.inf, hi_max: float = math.inf) -> None:
+    lo, hi = getattr(obj, name)
+    _check(
+        lo_min <= lo <= hi <= hi_max,
+        f"{type(obj).__name__}.{name}",
+        (lo, hi),
+        f"a pair (low, high) with {lo_min} <= low <= high <= {hi_max}",
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """Physics engine settings."""
+
+    backend: Literal["mujoco"] = "mujoco"
+    """Physics backend: 'mujoco' (C engine, CPU)."""
+    dt: float = 0.005
+    """Physics time step [s]."""
+    decimation: int = 4
+    """Physics steps per control step (0.005 s x 4 = 50 Hz control)."""
+    nthread: int = 0
+    """Physics threads; 0 uses every core."""
+    solver_iterations: int = 8
+    """Constraint-solver iterations per physics step."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "dt", "decimation", "solver_iterations")
+        _check(self.dt <= 0.05, "SimConfig.dt", self.dt, "0 < dt <= 0.05 s")
+        _non_negative(self, "nthread")
+
+    @property
+    def control_dt(self) -> float:
+        """Control period [s]."""
+        return self.dt * self.decimation
+
+
+@dataclass(frozen=True, kw_only=True)
+class CommandConfig:
+    """Velocity commands (paper, Sec. II-C 'Command Sampling')."""
+
+    lin_vel_x: tuple[float, float] = (0.0, 1.5)
+    """Forward velocity command range [m/s], body frame."""
+    min_forward: float = 0.3
+    """Forward commands below this are clamped to 0 [m/s]."""
+    ang_vel_yaw: tuple[float, float] = (-1.2, 1.2)
+    """Yaw-rate range [rad/s], drawn only when the forward command is 0."""
+    resample_s: float = 10.0
+    """Commands are resampled on this timer [s]."""
+
+    def __post_init__(self) -> None:
+        _range(self, "lin_vel_x", 0.0, 5.0)
+        _range(self, "ang_vel_yaw", -5.0, 5.0)
+        _non_negative(self, "min_forward")
+        _positive(self, "resample_s")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObsConfig:
+    """Proprioceptive observation o_t (paper eq. 1): [omega, g, cmd, q, qd, a_prev], 45 values."""
+
+    history: int = 10
+    """Frames of o_t given to the actor (H1)."""
+    scale_ang_vel: float = 0.25
+    """Scale of the base angular velocity."""
+    scale_lin_vel: float = 2.0
+    """Scale of the base linear velocity (privileged state and forward command)."""
+    scale_dof_pos: float = 1.0
+    """Scale of joint positions (relative to the default pose)."""
+    scale_dof_vel: float = 0.05
+    """Scale of joint velocities."""
+    scale_yaw_cmd: float = 0.25
+    """Scale of the yaw-rate command."""
+    noise: bool = True
+    """Add uniform observation noise (legged_gym's noise model)."""
+    noise_level: float = 1.0
+    """Multiplier of every noise amplitude below."""
+    noise_ang_vel: float = 0.2
+    """Noise amplitude of the angular velocity [rad/s]."""
+    noise_gravity: float = 0.05
+    """Noise amplitude of the projected gravity."""
+    noise_dof_pos: float = 0.01
+    """Noise amplitude of joint positions [rad]."""
+    noise_dof_vel: float = 1.5
+    """Noise amplitude of joint velocities [rad/s]."""
+    clip: float = 100.0
+    """Observations are clipped to +-clip after scaling."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "history", "scale_ang_vel", "scale_lin_vel", "scale_dof_pos", "scale_dof_vel",
+                  "scale_yaw_cmd", "clip")
+        _non_negative(self, "noise_level", "noise_ang_vel", "noise_gravity", "noise_dof_pos", "noise_dof_vel")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardConfig:
+    """Reward weights of the paper's Table 1 (feet-edge comes with the terrain issue).
+
+    As in legged_gym, each weight is multiplied by the control period, so the weights are per second.
+    """
+
+    lin_vel_tracking: float = 1.5
+    """exp(-||min(v,v_cmd) - v_cmd||^2 / sigma); the min is taken on the forward axis."""
+    ang_vel_tracking: float = 0.5
+    """exp(-(w_yaw - w_cmd)^2 / sigma)."""
+    lin_vel_z: float = -2.0
+    """v_z^2."""
+    ang_vel_xy: float = -0.05
+    """||w_xy||^2."""
+    orientation: float = -1.0
+    """g_x^2 + g_y^2."""
+    torques: float = -1.0e-5
+    """sum tau^2."""
+    action_rate: float = -0.01
+    """sum (a_t - a_{t-1})^2."""
+    smoothness: float = -0.01
+    """sum (a_t - 2 a_{t-1} + a_{t-2})^2."""
+    joint_power: float = -2.0e-5
+    """sum |tau| |qd|."""
+    joint_acc: float = -2.5e-7
+    """sum qdd^2."""
+    joint_error: float = -0.01
+    """sum (q - q_default)^2."""
+    collision: float = -10.0
+    """Number of thighs and shanks with contact force > 0.1 N."""
+    stumble: float = -1.0
+    """1 if any foot has |F_xy| > 4 |F_z|."""
+    tracking_sigma: float = 0.25
+    """Width of the tracking kernels [(m/s)^2, (rad/s)^2]."""
+    only_positive: bool = True
+    """Clip the total step reward at 0 (legged_gym's only_positive_rewards), so that dying early never pays."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "tracking_sigma")
+
+    def weights(self) -> dict[str, float]:
+        """Name -> weight of every reward term."""
+        skip = {"tracking_sigma", "only_positive"}
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TerminationConfig:
+    """Episode ends. Timeouts are truncations (they bootstrap); the rest are terminations."""
+
+    episode_s: float = 20.0
+    """Episode length [s]; reaching it is a truncation."""
+    max_roll: float = 0.8
+    """Terminate when |roll| exceeds this [rad]."""
+    max_pitch: float = 1.0
+    """Terminate when |pitch| exceeds this [rad]."""
+    torso_contact: bool = True
+    """Terminate when the torso touches anything."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "episode_s", "max_roll", "max_pitch")
+        _check(self.max_roll <= math.pi and self.max_pitch <= math.pi, "TerminationConfig.max_roll/max_pitch",
+               (self.max_roll, self.max_pitch), "0 < limit <= pi")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RandomizationConfig:
+    """Domain randomisation with the maker's ranges (reference README), resampled at every reset."""
+
+    enabled: bool = True
+    """Master switch for all randomisation below."""
+    friction: tuple[float, float] = (0.5, 1.25)
+    """Friction coefficient of every geom."""
+    added_mass: tuple[float, float] = (-3.0, 3.0)
+    """Mass added to the torso [kg]."""
+    com_x: tuple[float, float] = (-0.05, 0.01)
+    """Torso CoM offset along x [m]."""
+    com_yz: tuple[float, float] = (-0.03, 0.03)
+    """Torso CoM offset along y and z [m]."""
+    motor_strength: tuple[float, float] = (0.8, 1.2)
+    """Scale of the PD torque."""
+    kp_factor: tuple[float, float] = (0.75, 1.25)
+    """Scale of Kp."""
+    kd_factor: tuple[float, float] = (0.5, 1.5)
+    """Scale of Kd."""
+    push_interval_s: float = 15.0
+    """Random pushes every this many seconds; 0 disables them."""
+    push_vel: float = 1.0
+    """A push sets the base xy velocity to U(-push_vel, push_vel) [m/s]."""
+    init_joint_scale: tuple[float, float] = (0.5, 1.5)
+    """Initial joint positions are the default pose times U(low, high)."""
+
+    def __post_init__(self) -> None:
+        _range(self, "friction", 0.0, 5.0)
+        _range(self, "added_mass", -5.0, 20.0)
+        _range(self, "com_x", -0.2, 0.2)
+        _range(self, "com_yz", -0.2, 0.2)
+        _range(self, "motor_strength", 0.0, 3.0)
+        _range(self, "kp_factor", 0.0, 5.0)
+        _range(self, "kd_factor", 0.0, 5.0)
+        _range(self, "init_joint_scale", 0.0, 2.0)
+        _non_negative(self, "push_interval_s", "push_vel")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvConfig:
+    """The batched locomotion environment."""
+
+    num_envs: int = 1024
+    """Number of parallel environments."""
+    terrain: Literal["flat"] = "flat"
+    """Terrain; the sparse-foothold terrains come with the terrain issue."""
+    action_clip: float = 100.0
+    """Actions are clipped to +-action_clip before scaling."""
+    contact_threshold: float = 1.0
+    """A foot is in contact when its normal force exceeds this [N]."""
+    commands: CommandConfig = field(default_factory=CommandConfig)
+    obs: ObsConfig = field(default_factory=ObsConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    termination: TerminationConfig = field(default_factory=TerminationConfig)
+    randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.num_envs, int) and self.num_envs > 0, "EnvConfig.num_envs", self.num_envs,
+               "an integer >= 1")
+        _positive(self, "action_clip", "contact_threshold")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PPOConfig:
+    """PPO hyperparameters (legged_gym/rsl_rl defaults)."""
+
+    actor_hidden: tuple[int, ...] = (512, 256, 128)
+    """Actor MLP hidden sizes (ELU)."""
+    critic_hidden: tuple[int, ...] = (512, 256, 128)
+    """Critic MLP hidden sizes (ELU)."""
+    init_noise_std: float = 1.0
+    """Initial action standard deviation."""
+    num_steps: int = 24
+    """Rollout steps per env per iteration."""
+    epochs: int = 5
+    """Passes over each rollout."""
+    minibatches: int = 4
+    """Minibatches per epoch."""
+    clip: float = 0.2
+    """PPO ratio clip."""
+    value_clip: bool = True
+    """Clip the value update like the ratio."""
+    value_coef: float = 1.0
+    """Weight of the value loss."""
+    entropy_coef: float = 0.01
+    """Weight of the entropy bonus."""
+    gamma: float = 0.99
+    """Discount."""
+    lam: float = 0.95
+    """GAE lambda."""
+    learning_rate: float = 1.0e-3
+    """Initial Adam learning rate."""
+    schedule: Literal["adaptive", "fixed"] = "adaptive"
+    """'adaptive' scales the learning rate to keep the KL near desired_kl."""
+    desired_kl: float = 0.01
+    """Target KL for the adaptive schedule."""
+    max_grad_norm: float = 1.0
+    """Gradient-norm clip."""
+    normalize_obs: bool = True
+    """Running mean/std normalisation of actor and critic inputs."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "init_noise_std", "num_steps", "epochs", "minibatches", "clip", "learning_rate",
+                  "desired_kl", "max_grad_norm")
+        _non_negative(self, "value_coef", "entropy_coef")
+        _check(0 < self.gamma <= 1, "PPOConfig.gamma", self.gamma, "0 < gamma <= 1")
+        _check(0 <= self.lam <= 1, "PPOConfig.lam", self.lam, "0 <= lam <= 1")
+        _check(all(isinstance(h, int) and h > 0 for h in self.actor_hidden + self.critic_hidden),
+               "PPOConfig.actor_hidden/critic_hidden", (self.actor_hidden, self.critic_hidden),
+               "positive integers")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """The training run."""
+
+    max_iterations: int = 3000
+    """Total PPO iterations of the run (a resumed run continues up to this)."""
+    seed: int = 0
+    """Seed of every random generator."""
+    run_dir: str = "runs/flat_blind"
+    """Directory for checkpoints, the resolved config and TensorBoard logs."""
+    save_interval: int = 25
+    """Write a checkpoint every this many iterations."""
+    torch_threads: int = 0
+    """torch intra-op threads; 0 uses every core."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "max_iterations", "save_interval")
+        _non_negative(self, "torch_threads")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Config:
+    """Everything a run needs; saved next to every checkpoint."""
+
+    preset: str = "flat_blind"
+    """Name of the preset this config came from."""
+    sim: SimConfig = field(default_factory=SimConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self) -> None:
+        steps = self.env.num_envs * self.ppo.num_steps
+        _check(steps >= self.ppo.minibatches, "PPOConfig.minibatches", self.ppo.minibatches,
+               f"<= num_envs * num_steps = {steps}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> "Config":
+        return _from_dict(Config, d)
+
+
+def _from_dict(cls: type, d: dict[str, Any]) -> Any:
+    kwargs = {}
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(d) - set(names)
+    if unknown:
+        raise ConfigError(f"unknown config fields for {cls.__name__}: {sorted(unknown)}; allowed {sorted(names)}")
+    for k, v in d.items():
+        f = names[k]
+        sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if sub is not None and dataclasses.is_dataclass(sub):
+            kwargs[k] = _from_dict(sub, v)
+        elif isinstance(v, list):
+            kwargs[k] = tuple(v)
+        else:
+            kwargs[k] = v
+    return cls(**kwargs)

@@ -1,0 +1,265 @@
+"""The batched locomotion env: torch logic over (num_envs, ...) tensors on top of a physics backend."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from sparsewalk.config import Config
+from sparsewalk.env import observations as obs_mod
+from sparsewalk.env.commands import sample_commands
+from sparsewalk.env.rewards import compute_rewards, reward_table
+from sparsewalk.env.state import RobotState
+from sparsewalk.robots import lite3
+from sparsewalk.sim import make_backend
+from sparsewalk.utils.math import quat_rotate_inverse, roll_pitch_yaw
+
+
+@dataclass
+class StepResult:
+    """What :meth:`LocomotionEnv.step` returns. All tensors are (N, ...)."""
+
+    obs: dict[str, torch.Tensor]
+    """'policy': (N, H1*45) noisy o_t history, oldest first; 'critic': (N, 45 + 7) clean [o_t, s_t]."""
+    reward: torch.Tensor
+    terminated: torch.Tensor
+    """Fall (torso contact, roll or pitch limit): no bootstrap."""
+    truncated: torch.Tensor
+    """Timeout: bootstrap from ``final_critic_obs``."""
+    final_critic_obs: torch.Tensor
+    """Critic observation of the state reached by this step, before any reset."""
+    episode: dict[str, torch.Tensor]
+    """Per ended env: 'reward' sum, 'length' in steps, and 'rew_<term>' sums; empty tensors if none ended."""
+
+
+class LocomotionEnv:
+    """Lite3 velocity tracking with the paper's observations, rewards, commands and randomisation."""
+
+    def __init__(self, cfg: Config, seed: int = 0) -> None:
+        self.cfg = cfg
+        ec = cfg.env
+        self.num_envs = n = ec.num_envs
+        self.dt = cfg.sim.control_dt
+        self.gen = torch.Generator().manual_seed(seed)
+        self.backend = make_backend(cfg.sim, n)
+        self.max_episode_steps = int(round(ec.termination.episode_s / self.dt))
+        self.resample_steps = max(1, int(round(ec.commands.resample_s / self.dt)))
+        rc = ec.randomization
+        self.push_steps = int(round(rc.push_interval_s / self.dt)) if rc.enabled and rc.push_interval_s > 0 else 0
+
+        self.default_pose = torch.tensor(lite3.DEFAULT_POSE)
+        self.joint_lower = torch.tensor(lite3.JOINT_LOWER)
+        self.joint_upper = torch.tensor(lite3.JOINT_UPPER)
+        self.spawn_height = lite3.default_base_height() + 0.01
+        self.obs_scales = obs_mod.proprio_scales(ec.obs)
+        self.obs_noise = obs_mod.proprio_noise(ec.obs)
+        self.rewards = reward_table(ec.rewards)
+        self.history_len = ec.obs.history
+        self.policy_obs_dim = self.history_len * obs_mod.PROPRIO_DIM
+        self.critic_obs_dim = obs_mod.PROPRIO_DIM + obs_mod.PRIVILEGED_DIM
+        self.num_actions = 12
+
+        self.actions = torch.zeros(n, 12)
+        self.last_actions = torch.zeros(n, 12)
+        self.last_last_actions = torch.zeros(n, 12)
+        self.last_dof_vel = torch.zeros(n, 12)
+        self.commands = torch.zeros(n, 3)
+        self.episode_length = torch.zeros(n, dtype=torch.long)
+        self.episode_sums = {name: torch.zeros(n) for name in self.rewards}
+        self.episode_reward = torch.zeros(n)
+        self.history = torch.zeros(n, self.history_len, obs_mod.PROPRIO_DIM)
+        self.state: RobotState | None = None
+
+    # -- public API -------------------------------------------------------------------------------
+    def reset(self) -> dict[str, torch.Tensor]:
+        """Reset every env; returns the first observations."""
+        ids = torch.arange(self.num_envs)
+        self._reset_envs(ids)
+        self.state = self._read_state()
+        self.state.foot_contact.zero_()
+        return self._observe(ids)
+
+    def step(self, actions: torch.Tensor) -> StepResult:
+        """Apply actions (N, 12) for one control step (``decimation`` physics steps)."""
+        ec = self.cfg.env
+        self.last_last_actions = self.last_actions
+        self.last_actions = self.actions
+        self.actions = actions.detach().to(torch.float32).clamp(-ec.action_clip, ec.action_clip)
+        targets = self.default_pose + lite3.ACTION_SCALE * self.actions
+        self.backend.step(targets)
+        self.episode_length += 1
+
+        s = self._read_state()
+        reward, terms = compute_rewards(s, ec.rewards, self.rewards, self.dt)
+        terminated = self._terminated(s)
+        truncated = (self.episode_length >= self.max_episode_steps) & ~terminated
+        for name, value in terms.items():
+            self.episode_sums[name] += value
+        self.episode_reward += reward
+        final_critic = self._critic_obs(s)
+        self.last_dof_vel = s.dof_vel.clone()
+
+        done = terminated | truncated
+        ended = done.nonzero().squeeze(-1)
+        episode = {
+            "reward": self.episode_reward[ended].clone(),
+            "length": self.episode_length[ended].clone(),
+            **{f"rew_{k}": v[ended].clone() for k, v in self.episode_sums.items()},
+        }
+
+        # Commands on their timer and pushes, for envs that go on.
+        alive = ~done
+        resample = alive & (self.episode_length % self.resample_steps == 0)
+        if resample.any():
+            ids = resample.nonzero().squeeze(-1)
+            self.commands[ids] = sample_commands(len(ids), ec.commands, self.gen)
+        if self.push_steps:
+            push = alive & (self.episode_length % self.push_steps == 0)
+            if push.any():
+                ids = push.nonzero().squeeze(-1)
+                qvel = self.backend.qvel[ids].clone()
+                v = ec.randomization.push_vel
+                qvel[:, :2] = (torch.rand(len(ids), 2, generator=self.gen) * 2 - 1).double() * v
+                self.backend.set_state(ids, self.backend.qpos[ids].clone(), qvel)
+
+        if len(ended):
+            self._reset_envs(ended)
+            s = self._read_state()
+            s.foot_contact[ended] = False
+        self.state = s
+        obs = self._observe(ended)
+        return StepResult(obs, reward, terminated, truncated, final_critic, episode)
+
+    # -- internals --------------------------------------------------------------------------------
+    def _read_state(self) -> RobotState:
+        b, lay = self.backend, self.backend.sensors
+        qpos = b.qpos.to(torch.float32)
+        qvel = b.qvel.to(torch.float32)
+        sens = b.sensordata.to(torch.float32)
+        quat = qpos[:, 3:7]
+        n = self.num_envs
+        gravity = quat_rotate_inverse(quat, torch.tensor([0.0, 0.0, -1.0]).expand(n, 3))
+        dof_vel = qvel[:, 6:]
+        # The contact sensor reports the force of the geom on the world; negate to get the force on the robot.
+        foot_force = -sens[:, lay.foot_force].view(n, 4, 3)
+        return RobotState(
+            base_pos=qpos[:, :3],
+            base_quat=quat,
+            lin_vel=quat_rotate_inverse(quat, qvel[:, :3]),
+            ang_vel=qvel[:, 3:6],
+            gravity=gravity,
+            rpy=roll_pitch_yaw(quat),
+            dof_pos=qpos[:, 7:],
+            dof_vel=dof_vel,
+            dof_acc=(dof_vel - self.last_dof_vel) / self.dt,
+            torques=sens[:, lay.joint_torque],
+            foot_force=foot_force,
+            leg_force=-sens[:, lay.leg_force].view(n, 8, 3),
+            torso_contact=sens[:, lay.torso_contact].squeeze(-1) > 0,
+            commands=self.commands,
+            actions=self.actions,
+            last_actions=self.last_actions,
+            last_last_actions=self.last_last_actions,
+            default_pose=self.default_pose,
+            foot_contact=foot_force[..., 2].abs() > self.cfg.env.contact_threshold,
+        )
+
+    def _terminated(self, s: RobotState) -> torch.Tensor:
+        tc = self.cfg.env.termination
+        fall = (s.rpy[:, 0].abs() > tc.max_roll) | (s.rpy[:, 1].abs() > tc.max_pitch)
+        if tc.torso_contact:
+            fall |= s.torso_contact
+        return fall
+
+    def _critic_obs(self, s: RobotState) -> torch.Tensor:
+        o = obs_mod.proprio(s, self.obs_scales, self.cfg.env.obs.clip)
+        return torch.cat([o, obs_mod.privileged(s, self.cfg.env.obs)], -1)
+
+    def _observe(self, reset_ids: torch.Tensor) -> dict[str, torch.Tensor]:
+        s = self.state
+        clean = obs_mod.proprio(s, self.obs_scales, self.cfg.env.obs.clip)
+        noisy = clean + (torch.rand(clean.shape, generator=self.gen) * 2 - 1) * self.obs_noise
+        self.history = torch.cat([self.history[:, 1:], noisy[:, None]], dim=1)
+        if len(reset_ids):
+            self.history[reset_ids] = noisy[reset_ids, None].expand(-1, self.history_len, -1)
+        critic = torch.cat([clean, obs_mod.privileged(s, self.cfg.env.obs)], -1)
+        return {"policy": self.history.reshape(self.num_envs, -1), "critic": critic}
+
+    def _reset_envs(self, ids: torch.Tensor) -> None:
+        k = len(ids)
+        rc = self.cfg.env.randomization
+        g = self.gen
+
+        def uniform(lo_hi: tuple[float, float], *shape: int) -> torch.Tensor:
+            lo, hi = lo_hi
+            return lo + (hi - lo) * torch.rand(*shape, generator=g)
+
+        if rc.enabled:
+            strength = uniform(rc.motor_strength, k, 12)
+            params = {
+                "friction": uniform(rc.friction, k),
+                "added_mass": uniform(rc.added_mass, k),
+                "com_offset": torch.stack([uniform(rc.com_x, k), uniform(rc.com_yz, k), uniform(rc.com_yz, k)], -1),
+                "kp": lite3.KP * uniform(rc.kp_factor, k, 1) * strength,
+                "kd": lite3.KD * uniform(rc.kd_factor, k, 1) * strength,
+            }
+            self.backend.set_params(ids, params)
+            joint_scale = uniform(rc.init_joint_scale, k, 12)
+            base_vel = uniform((-0.5, 0.5), k, 6)
+        else:
+            joint_scale = torch.ones(k, 12)
+            base_vel = torch.zeros(k, 6)
+
+        qpos = torch.zeros(k, self.backend.nq)
+        qpos[:, 2] = self.spawn_height
+        qpos[:, 3] = 1.0
+        qpos[:, 7:] = torch.maximum(torch.minimum(self.default_pose * joint_scale, self.joint_upper), self.joint_lower)
+        qvel = torch.zeros(k, self.backend.nv)
+        qvel[:, :6] = base_vel
+        self.backend.set_state(ids, qpos, qvel)
+
+        self.commands[ids] = sample_commands(k, self.cfg.env.commands, g)
+        self.actions[ids] = 0.0
+        self.last_actions[ids] = 0.0
+        self.last_last_actions[ids] = 0.0
+        self.last_dof_vel[ids] = 0.0
+        self.episode_length[ids] = 0
+        self.episode_reward[ids] = 0.0
+        for v in self.episode_sums.values():
+            v[ids] = 0.0
+
+    # -- checkpointing ----------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        """Everything needed to continue the rollout exactly."""
+        return {
+            "backend": self.backend.state_dict(),
+            "gen": self.gen.get_state(),
+            "actions": self.actions.clone(),
+            "last_actions": self.last_actions.clone(),
+            "last_last_actions": self.last_last_actions.clone(),
+            "last_dof_vel": self.last_dof_vel.clone(),
+            "commands": self.commands.clone(),
+            "episode_length": self.episode_length.clone(),
+            "episode_reward": self.episode_reward.clone(),
+            "episode_sums": {k: v.clone() for k, v in self.episode_sums.items()},
+            "history": self.history.clone(),
+        }
+
+    def load_state_dict(self, st: dict) -> None:
+        if st["actions"].shape[0] != self.num_envs:
+            raise ValueError(
+                f"env state has {st['actions'].shape[0]} envs, this env has {self.num_envs}: "
+                "resume with the same --env.num-envs"
+            )
+        self.backend.load_state_dict(st["backend"])
+        self.gen.set_state(st["gen"])
+        for k in ("actions", "last_actions", "last_last_actions", "last_dof_vel", "commands", "episode_length",
+                  "episode_reward", "history"):
+            setattr(self, k, st[k].clone())
+        self.episode_sums = {k: v.clone() for k, v in st["episode_sums"].items()}
+        self.state = self._read_state()
+
+    def close(self) -> None:
+        self.backend.close()

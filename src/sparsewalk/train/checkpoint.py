@@ -1,0 +1,112 @@
+"""Atomic checkpoint files and the checks that make a bad one fail with a clear message."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from sparsewalk.config import Config, ConfigError
+
+FORMAT = "sparsewalk-checkpoint-v1"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, unreadable, or does not fit the requested config."""
+
+
+def atomic_write_bytes(path: Path, write) -> None:
+    """Write through ``write(file)`` into a temporary file beside ``path``, fsync it, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save(path: Path, payload: dict[str, Any]) -> None:
+    payload = {"format": FORMAT, **payload}
+    atomic_write_bytes(Path(path), lambda f: torch.save(payload, f))
+
+
+def save_json(path: Path, obj: Any) -> None:
+    atomic_write_bytes(Path(path), lambda f: f.write((json.dumps(obj, indent=2) + "\n").encode()))
+
+
+def load(path: str | Path) -> dict[str, Any]:
+    """Load a checkpoint, raising :class:`CheckpointError` with what was wrong and what to do."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(
+            f"checkpoint not found: {path} (pass the path of a .pt file written by `sparsewalk train`)"
+        )
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises many types for truncated or foreign files
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file ({type(e).__name__}: {e})") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a sparsewalk checkpoint (expected format {FORMAT!r})")
+    try:
+        payload["config_obj"] = Config.from_dict(payload["config"])
+    except (KeyError, TypeError, ConfigError) as e:
+        raise CheckpointError(f"checkpoint {path} holds an unreadable config: {e}") from None
+    return payload
+
+
+ARCH_FIELDS = (
+    ("env", "obs", "history"),
+    ("ppo", "actor_hidden"),
+    ("ppo", "critic_hidden"),
+    ("ppo", "normalize_obs"),
+)
+"""Config fields that fix the network shapes: a checkpoint only loads into a config that agrees on them."""
+
+
+def _get(d: dict, keys: tuple[str, ...]) -> Any:
+    for k in keys:
+        d = d[k]
+    return d
+
+
+def check_compatible(saved: Config, wanted: Config, path: str | Path, fields=ARCH_FIELDS) -> None:
+    """Raise :class:`CheckpointError` naming every field where the checkpoint's config differs."""
+    s, w = saved.to_dict(), wanted.to_dict()
+    diffs = [
+        f"{'.'.join(f)}: checkpoint {_get(s, f)!r} vs requested {_get(w, f)!r}"
+        for f in fields
+        if _get(s, f) != _get(w, f)
+    ]
+    if saved.preset != wanted.preset:
+        diffs.insert(0, f"preset: checkpoint {saved.preset!r} vs requested {wanted.preset!r}")
+    if diffs:
+        raise CheckpointError(
+            f"checkpoint {path} was trained with an incompatible config: " + "; ".join(diffs)
+            + f". Use --preset {saved.preset} with its own settings, or train a new run."
+        )
+
+
+def config_diff(a: Config, b: Config, ignore: tuple[str, ...] = ()) -> list[str]:
+    """Dotted names of the leaf fields that differ between two configs."""
+    out: list[str] = []
+
+    def walk(x: Any, y: Any, prefix: str) -> None:
+        if isinstance(x, dict):
+            for k in x:
+                walk(x[k], y.get(k), f"{prefix}{k}.")
+        elif x != y and prefix[:-1] not in ignore:
+            out.append(f"{prefix[:-1]}: {x!r} -> {y!r}")
+
+    walk(a.to_dict(), b.to_dict(), "")
+    return out

@@ -1,0 +1,186 @@
+"""Single-process PPO training over the batched env, with exact resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from sparsewalk.algo.actor_critic import ActorCritic
+from sparsewalk.algo.gae import compute_gae
+from sparsewalk.algo.ppo import PPO
+from sparsewalk.algo.storage import RolloutStorage
+from sparsewalk.config import Config
+from sparsewalk.env import LocomotionEnv
+from sparsewalk.train import checkpoint as ckpt
+
+CHECKPOINT = "checkpoint.pt"
+"""Full checkpoint for ``--resume`` (policy, optimiser, normalisers, RNG and env states)."""
+POLICY = "policy.pt"
+"""Slim checkpoint (policy and normalisers only) for eval, play and export."""
+
+
+def build_policy(cfg: Config, env: LocomotionEnv) -> ActorCritic:
+    p = cfg.ppo
+    return ActorCritic(env.policy_obs_dim, env.critic_obs_dim, env.num_actions, p.actor_hidden, p.critic_hidden,
+                       p.init_noise_std, p.normalize_obs)
+
+
+def set_threads(n: int) -> None:
+    torch.set_num_threads(n or os.cpu_count() or 1)
+
+
+class Trainer:
+    """Collect with the current policy, then update; checkpoints every ``save_interval`` iterations."""
+
+    def __init__(self, cfg: Config, resume: bool = False, quiet: bool = False) -> None:
+        self.run_dir = Path(cfg.train.run_dir)
+        self.quiet = quiet
+        set_threads(cfg.train.torch_threads)
+        payload = None
+        if resume:
+            path = self.run_dir / CHECKPOINT
+            payload = ckpt.load(path)
+            saved: Config = payload["config_obj"]
+            diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations",))
+            if diffs:
+                raise ckpt.CheckpointError(
+                    f"cannot resume {path}: the requested config differs from the checkpoint's in "
+                    + "; ".join(diffs) + " (only train.max_iterations may change on --resume)"
+                )
+        self.cfg = cfg
+        self.env = LocomotionEnv(cfg, seed=cfg.train.seed)
+        torch.manual_seed(cfg.train.seed)  # network initialisation is the only user of the global RNG
+        self.policy = build_policy(cfg, self.env)
+        self.ppo = PPO(self.policy, cfg.ppo)
+        self.storage = RolloutStorage(cfg.ppo.num_steps, self.env.num_envs, self.env.policy_obs_dim,
+                                      self.env.critic_obs_dim, self.env.num_actions)
+        self.gen = torch.Generator().manual_seed(cfg.train.seed + 1)
+        self.iteration = 0
+        self.env_steps = 0
+        self.wall_time = 0.0
+        if payload is not None:
+            self._load(payload)
+        else:
+            self.obs = self.env.reset()
+        self.writer = None
+        self._recent: dict[str, list[float]] = {}
+
+    # -- checkpoints -------------------------------------------------------------------------------
+    def _payload(self, full: bool) -> dict:
+        out = {
+            "config": self.cfg.to_dict(),
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "wall_time": self.wall_time,
+            "policy": self.policy.state_dict(),
+        }
+        if full:
+            out.update(ppo=self.ppo.state_dict(), gen=self.gen.get_state(), env=self.env.state_dict(),
+                       obs={k: v.clone() for k, v in self.obs.items()})
+        return out
+
+    def save(self) -> Path:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        ckpt.save_json(self.run_dir / "config.json", self.cfg.to_dict())
+        ckpt.save(self.run_dir / CHECKPOINT, self._payload(full=True))
+        ckpt.save(self.run_dir / POLICY, self._payload(full=False))
+        return self.run_dir / CHECKPOINT
+
+    def _load(self, payload: dict) -> None:
+        self.policy.load_state_dict(payload["policy"])
+        self.ppo.load_state_dict(payload["ppo"])
+        self.gen.set_state(payload["gen"])
+        self.env.load_state_dict(payload["env"])
+        self.obs = payload["obs"]
+        self.iteration = payload["iteration"]
+        self.env_steps = payload["env_steps"]
+        self.wall_time = payload["wall_time"]
+
+    # -- one iteration -----------------------------------------------------------------------------
+    @torch.no_grad()
+    def collect(self) -> dict[str, float]:
+        env, pol, st, gamma = self.env, self.policy, self.storage, self.cfg.ppo.gamma
+        st.clear()
+        pol.eval()
+        for _ in range(self.cfg.ppo.num_steps):
+            a_obs, c_obs = self.obs["policy"], self.obs["critic"]
+            pol.update_normalizers(a_obs, c_obs)
+            actions, logp, mu, sigma = pol.act(a_obs, self.gen)
+            values = pol.value(c_obs)
+            res = env.step(actions)
+            reward = res.reward.clone()
+            if res.truncated.any():
+                # Timeouts bootstrap from the value of the state the step actually reached.
+                tr = res.truncated.nonzero().squeeze(-1)
+                reward[tr] += gamma * pol.value(res.final_critic_obs[tr])
+            st.add(actor_obs=a_obs, critic_obs=c_obs, actions=actions, log_probs=logp, mu=mu, sigma=sigma,
+                   values=values, rewards=reward, dones=(res.terminated | res.truncated).float())
+            for k, v in res.episode.items():
+                if len(v):
+                    self._recent.setdefault(k, []).extend(v.float().tolist())
+            self.obs = res.obs
+        last_values = pol.value(self.obs["critic"])
+        st.advantages, st.returns = compute_gae(st.rewards, st.values, st.dones, last_values, gamma,
+                                                self.cfg.ppo.lam)
+        return {"collect/step_reward": st.rewards.mean().item()}
+
+    def update(self) -> dict[str, float]:
+        self.policy.train()
+        return self.ppo.update(self.storage, self.gen)
+
+    def train_iteration(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        stats = self.collect()
+        t1 = time.perf_counter()
+        stats |= self.update()
+        t2 = time.perf_counter()
+        n = self.cfg.ppo.num_steps * self.env.num_envs
+        self.iteration += 1
+        self.env_steps += n
+        self.wall_time += t2 - t0
+        stats |= {"time/collect_s": t1 - t0, "time/update_s": t2 - t1, "perf/env_steps_per_s": n / (t2 - t0)}
+        return stats
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def learn(self) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        cfg = self.cfg
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        ckpt.save_json(self.run_dir / "config.json", cfg.to_dict())
+        self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.iteration)
+        log = open(self.run_dir / "metrics.jsonl", "a")
+        todo = cfg.train.max_iterations - self.iteration
+        bar = tqdm(total=cfg.train.max_iterations, initial=self.iteration, unit="it", dynamic_ncols=True,
+                   disable=self.quiet, desc=cfg.preset)
+        try:
+            for _ in range(max(todo, 0)):
+                stats = self.train_iteration()
+                for k, v in self._recent.items():
+                    if v:
+                        stats[f"episode/{k}"] = sum(v) / len(v)
+                self._recent = {}
+                for k, v in stats.items():
+                    self.writer.add_scalar(k, v, self.iteration)
+                log.write(json.dumps({"iteration": self.iteration, "env_steps": self.env_steps,
+                                      "wall_time": self.wall_time, **stats}) + "\n")
+                log.flush()
+                bar.update(1)
+                bar.set_postfix({
+                    "steps/s": f"{stats['perf/env_steps_per_s']:.0f}",
+                    "reward": f"{stats.get('episode/reward', float('nan')):.2f}",
+                    "ep_len": f"{stats.get('episode/length', float('nan')):.0f}",
+                    "env_steps": f"{self.env_steps / 1e6:.1f}M",
+                })
+                if self.iteration % cfg.train.save_interval == 0:
+                    self.save()
+            self.save()
+        finally:
+            bar.close()
+            log.close()
+            self.writer.close()

@@ -1,0 +1,25 @@
+import os
+
+import pytest
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+torch.set_num_threads(1)
+
+
+@pytest.fixture
+def tiny_cfg():
+    """flat_blind with a handful of envs and short rollouts."""
+    import dataclasses
+
+    from sparsewalk.config import get_preset
+
+    cfg = get_preset("flat_blind")
+    return dataclasses.replace(
+        cfg,
+        sim=dataclasses.replace(cfg.sim, nthread=2),
+        env=dataclasses.replace(cfg.env, num_envs=8),
+        ppo=dataclasses.replace(cfg.ppo, num_steps=8, minibatches=2, epochs=2, actor_hidden=(32, 32),
+                                critic_hidden=(32, 32)),
+        train=dataclasses.replace(cfg.train, max_iterations=2, save_interval=1),
+    )

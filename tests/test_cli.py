@@ -1,0 +1,126 @@
+"""The command line: help, bad input, and smoke runs of train, eval, play and bench on tiny sizes."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from sparsewalk.cli import main
+
+TINY = ["--env.num-envs", "4", "--ppo.num-steps", "4", "--ppo.minibatches", "2", "--ppo.epochs", "1",
+        "--ppo.actor-hidden", "16", "16", "--ppo.critic-hidden", "16", "16", "--sim.nthread", "1"]
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize("cmd", ["train", "eval", "play", "bench env"])
+def test_every_subcommand_documents_its_options(cmd):
+    p = subprocess.run([sys.executable, "-m", "sparsewalk", *cmd.split(), "--help"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "--" in p.stdout and "default" in p.stdout
+
+
+def test_unknown_preset_names_the_allowed_ones(capsys):
+    code, _, err = run(["train", "--preset", "nope"], capsys)
+    assert code == 2 and "unknown preset 'nope'" in err and "flat_blind" in err
+
+
+def test_unknown_command(capsys):
+    code, _, err = run(["fly"], capsys)
+    assert code == 2 and "unknown command 'fly'" in err and "train" in err
+
+
+@pytest.mark.parametrize("flag,value,needle", [
+    ("--env.num-envs", "0", "num_envs=0"),
+    ("--sim.dt", "-0.01", "dt=-0.01"),
+    ("--ppo.gamma", "1.5", "gamma=1.5"),
+])
+def test_invalid_config_values_fail_with_the_field_and_range(flag, value, needle):
+    p = subprocess.run([sys.executable, "-m", "sparsewalk", "train", flag, value], capture_output=True, text=True)
+    assert p.returncode != 0
+    text = p.stdout + p.stderr
+    assert needle in text and "allowed" in text
+
+
+def test_missing_and_corrupt_checkpoints(tmp_path, capsys):
+    code, _, err = run(["eval", "--checkpoint", str(tmp_path / "nope.pt")], capsys)
+    assert code == 2 and "checkpoint not found" in err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    code, _, err = run(["eval", "--checkpoint", str(bad)], capsys)
+    assert code == 2 and "corrupt" in err
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": 1}, foreign)
+    code, _, err = run(["eval", "--checkpoint", str(foreign)], capsys)
+    assert code == 2 and "not a sparsewalk checkpoint" in err
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("run")
+    assert main(["train", "--quiet", "--train.run-dir", str(run_dir), "--train.max-iterations", "2", *TINY]) == 0
+    return run_dir
+
+
+def test_train_then_resume_continues_the_iteration_count(tiny_run, capsys):
+    code, out, _ = run(["train", "--quiet", "--resume", "--train.run-dir", str(tiny_run),
+                        "--train.max-iterations", "3", *TINY], capsys)
+    assert code == 0 and "iterations=3" in out
+    assert len((tiny_run / "metrics.jsonl").read_text().splitlines()) == 3
+
+
+def test_resume_with_a_different_config_is_refused(tiny_run, capsys):
+    args = [a if a != "16" else "32" for a in TINY]
+    code, _, err = run(["train", "--quiet", "--resume", "--train.run-dir", str(tiny_run), *args], capsys)
+    assert code == 2 and "ppo.actor_hidden" in err and "differs" in err
+
+
+def test_checkpoint_of_another_preset_or_architecture_is_refused(tiny_run, tmp_path, capsys):
+    code, _, err = run(["eval", "--checkpoint", str(tiny_run / "policy.pt"), "--preset", "nope"], capsys)
+    assert code == 2 and "unknown preset" in err
+    # A checkpoint whose weights do not fit the architecture its config describes.
+    payload = torch.load(tiny_run / "policy.pt", weights_only=False)
+    payload["config"]["ppo"]["actor_hidden"] = [64, 64]
+    torch.save(payload, tmp_path / "mismatch.pt")
+    code, _, err = run(["eval", "--checkpoint", str(tmp_path / "mismatch.pt")], capsys)
+    assert code == 2 and "does not match" in err and "flat_blind" in err
+
+
+def test_eval_writes_reports_and_ends_with_the_metrics_line(tiny_run, tmp_path, capsys):
+    code, out, _ = run(["eval", "--quiet", "--checkpoint", str(tiny_run / "policy.pt"), "--episodes", "4",
+                        "--out", str(tmp_path / "rep")], capsys)
+    assert code == 0
+    last = out.strip().splitlines()[-1]
+    assert last.startswith("vx_err=") and " yaw_err=" in last and " fall_rate=" in last
+    data = json.loads((tmp_path / "rep.json").read_text())
+    assert data["episodes"] == 4 and 0.0 <= data["fall_rate"] <= 1.0
+    assert f"vx_err={data['vx_err']:.4f}" in last
+    assert "| fall rate |" in (tmp_path / "rep.md").read_text()
+
+
+def test_play_renders_a_video_offscreen(tiny_run, tmp_path, capsys):
+    import imageio.v3 as iio
+
+    out = tmp_path / "clip.gif"
+    code, _, _ = run(["play", "--checkpoint", str(tiny_run / "policy.pt"), "--out", str(out), "--seconds", "0.4",
+                      "--width", "96", "--height", "64", "--fps", "10"], capsys)
+    assert code == 0
+    frames = iio.imread(out, index=None)
+    assert frames.shape[0] == 4 and frames.shape[1:3] == (64, 96)
+    assert frames.std() > 5  # not a blank image
+
+
+def test_bench_env_prints_the_figures_line(capsys):
+    code, out, _ = run(["bench", "env", "--num-envs", "8", "--steps", "5", "--repeats", "1", "--threads", "1"],
+                       capsys)
+    assert code == 0
+    last = out.strip().splitlines()[-1]
+    fields = dict(kv.split("=") for kv in last.split())
+    assert set(fields) == {"env_steps_per_s", "physics_steps_per_s", "ratio"}
+    assert float(fields["env_steps_per_s"]) > 0 and float(fields["ratio"]) > 0

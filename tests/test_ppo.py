@@ -1,0 +1,99 @@
+"""GAE, the PPO loss, and exact resume."""
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from sparsewalk.algo.gae import compute_gae
+from sparsewalk.algo.normalizer import RunningNorm
+from sparsewalk.algo.ppo import ppo_loss
+from sparsewalk.config import PPOConfig
+
+
+def test_gae_three_step_hand_computed():
+    # One env, gamma 0.5, lambda 0.5; the episode ends after step 1 (index 1).
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.tensor([[0.5], [1.0], [1.5]])
+    dones = torch.tensor([[0.0], [1.0], [0.0]])
+    last = torch.tensor([2.0])
+    adv, ret = compute_gae(rewards, values, dones, last, gamma=0.5, lam=0.5)
+    # t=2: delta = 3 + 0.5*2 - 1.5 = 2.5 ; A2 = 2.5
+    # t=1: done -> delta = 2 - 1 = 1.0 ; A1 = 1.0
+    # t=0: delta = 1 + 0.5*1.0 - 0.5 = 1.0 ; A0 = 1.0 + 0.25*1.0 = 1.25
+    torch.testing.assert_close(adv, torch.tensor([[1.25], [1.0], [2.5]]))
+    torch.testing.assert_close(ret, torch.tensor([[1.75], [2.0], [4.0]]))
+
+
+def test_ppo_loss_on_known_tensors():
+    cfg = PPOConfig(clip=0.2, value_coef=1.0, entropy_coef=0.01, value_clip=True)
+    old_lp = torch.zeros(2)
+    lp = torch.log(torch.tensor([1.5, 0.5]))  # ratios 1.5 and 0.5
+    adv = torch.tensor([1.0, -1.0])
+    values = torch.tensor([1.0, 0.0])
+    old_values = torch.tensor([0.5, 0.0])
+    returns = torch.tensor([2.0, 1.0])
+    ent = torch.tensor([1.0, 3.0])
+    loss = ppo_loss(lp, old_lp, adv, values, old_values, returns, ent, cfg)
+    # surrogate: -mean(min(1*1.5, 1*1.2), min(-1*0.5, -1*0.8)) = -mean(1.2, -0.8) = -0.2
+    assert loss.surrogate.item() == pytest.approx(-0.2)
+    # value: env0 unclipped (1-2)^2 = 1, clipped 0.7 -> (0.7-2)^2 = 1.69 -> max 1.69; env1 (0-1)^2 = 1 both
+    assert loss.value.item() == pytest.approx((1.69 + 1.0) / 2)
+    assert loss.entropy.item() == pytest.approx(2.0)
+    assert loss.total.item() == pytest.approx(-0.2 + 1.345 - 0.02)
+
+
+def test_running_norm_matches_batch_statistics():
+    torch.manual_seed(0)
+    x = torch.randn(1000, 3) * torch.tensor([1.0, 2.0, 3.0]) + torch.tensor([5.0, -1.0, 0.0])
+    n = RunningNorm(3, eps=0.0, clip=100.0)
+    for chunk in x.split(128):
+        n.update(chunk)
+    torch.testing.assert_close(n.mean, x.mean(0), atol=1e-4, rtol=0)
+    torch.testing.assert_close(n.var, x.var(0, unbiased=False), atol=1e-3, rtol=1e-4)
+    assert float(n.count) == 1000
+
+
+def _params(trainer):
+    return {k: v.clone() for k, v in trainer.policy.state_dict().items()}
+
+
+def test_resumed_run_makes_the_same_next_update(tiny_cfg, tmp_path):
+    from sparsewalk.train.trainer import Trainer
+
+    cfg_a = dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path / "a")))
+    a = Trainer(cfg_a, quiet=True)
+    a.train_iteration()
+    a.train_iteration()
+    straight = _params(a)
+    a.env.close()
+
+    cfg_b = dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path / "b")))
+    b = Trainer(cfg_b, quiet=True)
+    b.train_iteration()
+    b.save()
+    b.env.close()
+    del b
+    c = Trainer(cfg_b, resume=True, quiet=True)
+    assert c.iteration == 1
+    c.train_iteration()
+    resumed = _params(c)
+    c.env.close()
+    for k in straight:
+        torch.testing.assert_close(resumed[k], straight[k], rtol=0, atol=0, msg=k)
+    assert c.ppo.learning_rate == a.ppo.learning_rate and not math.isnan(c.ppo.learning_rate)
+
+
+def test_learn_writes_checkpoints_and_logs(tiny_cfg, tmp_path):
+    from sparsewalk.train.trainer import Trainer
+
+    cfg = dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path / "r")))
+    t = Trainer(cfg, quiet=True)
+    t.learn()
+    t.env.close()
+    run = tmp_path / "r"
+    for f in ("checkpoint.pt", "policy.pt", "config.json", "metrics.jsonl"):
+        assert (run / f).is_file(), f
+    assert len((run / "metrics.jsonl").read_text().splitlines()) == 2
+    assert not [p for p in run.iterdir() if p.name.startswith(".")]  # no temporary files left behind
