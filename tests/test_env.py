@@ -51,7 +51,8 @@ def _state(**over):
                 gravity=torch.tensor([[0.0, 0, -1]] * n), rpy=z3, dof_pos=z12, dof_vel=z12, dof_acc=z12,
                 torques=z12, foot_force=torch.zeros(n, 4, 3), leg_force=torch.zeros(n, 8, 3),
                 torso_contact=torch.zeros(n, dtype=torch.bool), commands=z3, actions=z12, last_actions=z12,
-                last_last_actions=z12, default_pose=torch.zeros(12), foot_contact=torch.zeros(n, 4, dtype=torch.bool))
+                last_last_actions=z12, default_pose=torch.zeros(12), foot_contact=torch.zeros(n, 4, dtype=torch.bool),
+                foot_pos=torch.zeros(n, 4, 3), feet_edge=torch.zeros(n, 4))
     base.update(over)
     return RobotState(**base)
 
@@ -84,7 +85,7 @@ def test_reward_table_uses_the_paper_weights_scaled_by_dt():
     cfg = RewardConfig(only_positive=False)
     table = reward_table(cfg)
     assert table["collision"][1] == -10.0 and table["lin_vel_tracking"][1] == 1.5
-    assert set(table) == set(REWARD_FUNCTIONS)
+    assert set(table) == set(REWARD_FUNCTIONS) and table["feet_edge"][1] == -1.0
     s = _state(commands=torch.zeros(2, 3))
     total, terms = compute_rewards(s, cfg, table, dt=0.02)
     torch.testing.assert_close(terms["lin_vel_tracking"], torch.full((2,), 1.5 * 0.02))

@@ -16,7 +16,7 @@ import tyro
 
 from sparsewalk.config import PRESETS, Config, ConfigError, get_preset
 
-USAGE = """usage: sparsewalk {train,eval,play,bench} [OPTIONS]
+USAGE = """usage: sparsewalk {train,eval,play,bench,terrain} [OPTIONS]
 
 Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
 
@@ -25,6 +25,7 @@ commands:
   eval    score a checkpoint; last line: vx_err=... yaw_err=... fall_rate=...
   play    roll a checkpoint out and write a video (MP4 or GIF), rendered offscreen
   bench   throughput benchmarks; `bench env` last line: env_steps_per_s=... physics_steps_per_s=... ratio=...
+  terrain write a picture of one tile (top view, edge masks, body heightmap); last line: sparsity=...
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
 
@@ -62,9 +63,22 @@ class EvalCommand:
     noise: bool = True
     """Add the training observation noise during eval."""
     out: str | None = None
-    """Report path prefix (writes PREFIX.json and PREFIX.md); default: eval_report next to the checkpoint."""
+    """Report path prefix (writes PREFIX.json and PREFIX.md); default: eval_report (flat) or crossing_report
+    (terrain) next to the checkpoint."""
     quiet: bool = False
     """Hide the progress bar."""
+    terrain: str | None = None
+    """Run the crossing eval on this tile type instead (stepping_stones, stepping_stones_high, balance_beams,
+    stepping_beams, gaps, flat), or 'all' for every sparse type; last line: success_rate=... traversal_rate=...
+    mev=..."""
+    level: int = -1
+    """Crossing eval level 0-9; -1 runs every level."""
+    robots: int = 500
+    """Crossing eval: robots per type and level (the paper: 500)."""
+    tiles: int = 10
+    """Crossing eval: randomly generated tiles the robots are spread over (the paper: 10)."""
+    vx: float = 0.8
+    """Crossing eval: forward velocity command [m/s]."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -93,6 +107,22 @@ class PlayCommand:
 
 
 @dataclass(frozen=True, kw_only=True)
+class TerrainCommand:
+    """Generate one tile and write its picture: a top view with the edge masks shaded, and the body
+    heightmap at the spawn pose. Prints the tile's parameters; the last line is sparsity=<fraction>."""
+
+    type: str = "stepping_stones"
+    """Tile type: stepping_stones (= stepping_stones_low), stepping_stones_high, balance_beams,
+    stepping_beams, gaps or flat."""
+    level: int = 9
+    """Difficulty level 0-9."""
+    seed: int = 0
+    """Seed of the tile generator."""
+    out: str = "tile.png"
+    """Output PNG."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class BenchEnvCommand:
     """Env control steps/s of the full env (observations, rewards, resets, randomisation) and of bare
     batched physics of the same model with the same threads, measured alternately in one run."""
@@ -107,6 +137,20 @@ class BenchEnvCommand:
     """Timed runs of each kind; medians are reported."""
     threads: int = 0
     """Physics and torch threads; 0 uses every core."""
+    terrain: str = "flat"
+    """'flat', 'mixed' or a tile type; a terrain is also timed against the flat env in the same run."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchHeightmapCommand:
+    """Time the ground-truth heightmaps (H^b 33x17 and H^f 4x5x5 per env) for one control step."""
+
+    num_envs: int = 1024
+    """Parallel envs."""
+    repeats: int = 20
+    """Timed runs; the median is reported."""
+    threads: int = 0
+    """torch threads; 0 uses every core."""
 
 
 def _preset_from_argv(argv: list[str]) -> str:
@@ -144,6 +188,8 @@ def _eval(argv: list[str]) -> int:
 
     set_threads(0)
     policy, cfg, payload = load_policy(cmd.checkpoint, cmd.preset)
+    if cmd.terrain is not None:
+        return _eval_crossing(cmd, policy, cfg)
     report = evaluate_locomotion(
         deterministic_actor(policy), cfg, episodes=cmd.episodes, seed=cmd.seed, settle_s=cmd.settle_s,
         randomize=cmd.randomize, noise=cmd.noise, progress=not cmd.quiet, checkpoint=cmd.checkpoint,
@@ -154,6 +200,31 @@ def _eval(argv: list[str]) -> int:
     print(report.markdown())
     print(f"wrote {jp} and {mp}")
     print(report.last_line())
+    return 0
+
+
+def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
+    from sparsewalk.eval.crossing import crossing_markdown, evaluate_crossing, write_crossing
+    from sparsewalk.eval.policy_io import deterministic_actor
+    from sparsewalk.terrain import resolve_type
+
+    if cmd.robots <= 0 or cmd.tiles <= 0:
+        raise ConfigError("invalid crossing eval option: --robots and --tiles must be >= 1")
+    if not (cmd.level == -1 or 0 <= cmd.level <= 9):
+        raise ConfigError(f"invalid value --level={cmd.level}: allowed 0-9, or -1 for every level")
+    sparse = ["stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps"]
+    types = sparse if cmd.terrain == "all" else [resolve_type(cmd.terrain)]
+    levels = list(range(10)) if cmd.level == -1 else [cmd.level]
+    act = deterministic_actor(policy)
+    rows = [evaluate_crossing(act, cfg, t, lv, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
+                              progress=not cmd.quiet) for t in types for lv in levels]
+    prefix = Path(cmd.out) if cmd.out else Path(cmd.checkpoint).with_name("crossing_report")
+    jp, mp = write_crossing(rows, prefix, cmd.checkpoint)
+    print(crossing_markdown(rows, cmd.checkpoint))
+    print(f"wrote {jp} and {mp}")
+    r = rows[-1] if len(rows) == 1 else {k: sum(x[k] for x in rows) / len(rows)
+                                        for k in ("success_rate", "traversal_rate", "mev")}
+    print(f"success_rate={r['success_rate']:.4f} traversal_rate={r['traversal_rate']:.4f} mev={r['mev']:.4f}")
     return 0
 
 
@@ -171,14 +242,37 @@ def _play(argv: list[str]) -> int:
     return 0
 
 
+def _terrain(argv: list[str]) -> int:
+    cmd = tyro.cli(TerrainCommand, args=argv, prog="sparsewalk terrain")
+    import numpy as np
+
+    from sparsewalk.config import TerrainConfig
+    from sparsewalk.terrain import generate
+    from sparsewalk.terrain.plot import plot_tile
+
+    layout = generate(cmd.type, cmd.level, TerrainConfig(), np.random.default_rng(cmd.seed))
+    path = plot_tile(layout, cmd.out)
+    print(f"tile {layout.type} level {layout.level} seed {cmd.seed}: {len(layout.boxes)} boxes, "
+          f"{layout.length:.2f} x {layout.width:.2f} m, sparse x in [{layout.sparse_start:.2f}, "
+          f"{layout.sparse_end:.2f}] m, grid {layout.heights.shape} at {layout.resolution} m")
+    for k, v in layout.params.items():
+        print(f"  {k} = {v:.4f}" if isinstance(v, float) else f"  {k} = {v}")
+    print(f"wrote {path}")
+    print(f"sparsity={layout.sparsity():.4f}")
+    return 0
+
+
 def _bench(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: sparsewalk bench {env} [OPTIONS]\n\n  env   env vs bare-physics throughput\n\n"
-              "`sparsewalk bench env --help` documents its options.")
+        print("usage: sparsewalk bench {env,heightmap} [OPTIONS]\n\n  env        env vs bare-physics throughput"
+              "\n  heightmap  ground-truth heightmap cost per control step\n\n"
+              "`sparsewalk bench NAME --help` documents its options.")
         return 0 if argv else 2
     what, rest = argv[0], argv[1:]
+    if what == "heightmap":
+        return _bench_heightmap(rest)
     if what != "env":
-        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env']")
+        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env', 'heightmap']")
     cmd = tyro.cli(BenchEnvCommand, args=rest, prog="sparsewalk bench env")
     import os
 
@@ -191,17 +285,39 @@ def _bench(argv: list[str]) -> int:
     cfg = with_num_envs(base, cmd.num_envs)
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads))
     set_threads(cmd.threads)
-    r = bench_env(cfg, steps=cmd.steps, repeats=cmd.repeats)
-    print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
+    flat = None
+    if cmd.terrain != "flat":
+        flat = cfg
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain=cmd.terrain))
+    r = bench_env(cfg, steps=cmd.steps, repeats=cmd.repeats, flat_cfg=flat)
+    print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; terrain {cmd.terrain}; num_envs {cmd.num_envs}; "
           f"{cmd.repeats} runs x {cmd.steps} control steps")
-    print("env runs (steps/s):     " + " ".join(f"{x:.0f}" for x in r["runs_env"]))
-    print("physics runs (steps/s): " + " ".join(f"{x:.0f}" for x in r["runs_physics"]))
-    print(f"env_steps_per_s={r['env_steps_per_s']:.0f} physics_steps_per_s={r['physics_steps_per_s']:.0f} "
-          f"ratio={r['ratio']:.3f}")
+    for name, runs in r["runs"].items():
+        print(f"{name + ' runs (steps/s):':24s}" + " ".join(f"{x:.0f}" for x in runs))
+    line = (f"env_steps_per_s={r['env_steps_per_s']:.0f} physics_steps_per_s={r['physics_steps_per_s']:.0f} "
+            f"ratio={r['ratio']:.3f}")
+    if flat is not None:
+        line += f" flat_env_steps_per_s={r['flat_env_steps_per_s']:.0f} terrain_vs_flat={r['terrain_vs_flat']:.3f}"
+    print(line)
     return 0
 
 
-COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench}
+def _bench_heightmap(argv: list[str]) -> int:
+    cmd = tyro.cli(BenchHeightmapCommand, args=argv, prog="sparsewalk bench heightmap")
+    if cmd.num_envs <= 0 or cmd.repeats <= 0:
+        raise ConfigError("invalid bench option: --num-envs and --repeats must be >= 1")
+    from sparsewalk.bench import bench_heightmaps, with_num_envs
+    from sparsewalk.train.trainer import set_threads
+
+    set_threads(cmd.threads)
+    cfg = with_num_envs(get_preset("hmap_gt"), cmd.num_envs)
+    r = bench_heightmaps(cfg, repeats=cmd.repeats)
+    print(f"num_envs {cmd.num_envs}; {r['points_per_env']} points per env; median of {cmd.repeats}")
+    print(f"heightmap_ms_per_step={r['ms_per_step']:.2f}")
+    return 0
+
+
+COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "terrain": _terrain}
 
 
 def main(argv: list[str] | None = None) -> int:

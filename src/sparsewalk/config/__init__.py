@@ -2,6 +2,7 @@
 
 from sparsewalk.config.schema import (
     CommandConfig,
+    CurriculumConfig,
     Config,
     ConfigError,
     EnvConfig,
@@ -10,6 +11,9 @@ from sparsewalk.config.schema import (
     RandomizationConfig,
     RewardConfig,
     SimConfig,
+    TERRAIN_TYPES,
+    NUM_LEVELS,
+    TerrainConfig,
     TerminationConfig,
     TrainConfig,
 )
@@ -17,6 +21,7 @@ from sparsewalk.config.presets import PRESETS, get_preset
 
 __all__ = [
     "CommandConfig",
+    "CurriculumConfig",
     "Config",
     "ConfigError",
     "EnvConfig",
@@ -26,6 +31,9 @@ __all__ = [
     "RandomizationConfig",
     "RewardConfig",
     "SimConfig",
+    "TERRAIN_TYPES",
+    "NUM_LEVELS",
+    "TerrainConfig",
     "TerminationConfig",
     "TrainConfig",
     "get_preset",

@@ -160,6 +160,8 @@ class RewardConfig:
     """Number of thighs and shanks with contact force > 0.1 N."""
     stumble: float = -1.0
     """1 if any foot has |F_xy| > 4 |F_z|."""
+    feet_edge: float = -1.0
+    """sum_i c_i sum_d omega_d E_d[p_i] (paper eq. 3): feet in contact near terrain edges."""
     tracking_sigma: float = 0.25
     """Width of the tracking kernels [(m/s)^2, (rad/s)^2]."""
     only_positive: bool = True
@@ -174,6 +176,129 @@ class RewardConfig:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip}
 
 
+TERRAIN_TYPES = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps", "flat")
+"""Tile types: stepping stones with lower and higher randomness, balance beams, stepping beams, gaps, flat."""
+NUM_LEVELS = 10
+
+
+@dataclass(frozen=True, kw_only=True)
+class TerrainConfig:
+    """Sparse-foothold tiles (paper, Appendix B). Pairs (easy, hard) are interpolated linearly from
+    level 0 to level 9. Lengths in metres."""
+
+    resolution: float = 0.02
+    """Cell size of the dense height grid [m]."""
+    tile_width: float = 3.0
+    """Tile width across the track [m]."""
+    start_length: float = 1.5
+    """Start platform length [m]."""
+    goal_length: float = 1.5
+    """Goal platform length [m]."""
+    sparse_length: float = 6.0
+    """Minimum length of the sparse part of the track [m] (whole cells are added up to at least this)."""
+    pit_depth: tuple[float, float] = (0.3, 0.7)
+    """Pit depth range [m], sampled per tile."""
+    height_variation: float = 0.05
+    """Each stone, beam or gap platform top is offset by U(-h, h) [m]."""
+    stone_size: tuple[float, float] = (0.5, 0.2)
+    """Stepping-stone side [m]."""
+    stone_gap_x: tuple[float, float] = (0.175, 0.25)
+    """Gap between stones along x [m]."""
+    stone_gap_y: tuple[float, float] = (0.1, 0.175)
+    """Gap between stones along y [m]."""
+    stone_jitter: tuple[float, float] = (0.0, 0.48)
+    """Per-stone x/y offset amplitude, as a fraction of the x/y gap."""
+    row_jitter: tuple[float, float] = (0.0, 0.48)
+    """Offset amplitude of a whole row of stones along x, as a fraction of the x gap."""
+    low_randomness_scale: float = 0.5
+    """The lower-randomness stone set scales both jitters by this factor (the higher set uses 1.0)."""
+    beam_width: tuple[float, float] = (0.4, 0.175)
+    """Balance beams: stone width across the track [m]; the hardest level is a 0.175 m beam."""
+    beam_row_offset: tuple[float, float] = (0.5, 0.0)
+    """Balance beams: distance between the two staggered rows' centre lines [m]; 0 is a single row."""
+    beam_stone_length: float = 0.4
+    """Balance beams: stone length along x [m]; stones in a row are this far apart, so the rows interlock."""
+    stepping_beam_length: tuple[float, float] = (0.5, 0.15)
+    """Stepping beams: stone length along x [m]; the hardest level is 0.15 m beams."""
+    stepping_beam_gap: tuple[float, float] = (0.175, 0.275)
+    """Stepping beams: gap along x [m]."""
+    stepping_beam_rows: int = 4
+    """Stepping beams: rows of stones that merge into one beam."""
+    stepping_beam_stone_width: float = 0.4
+    """Stepping beams: stone width across the track [m]."""
+    stepping_beam_spacing_y: tuple[float, float] = (0.175, 0.0)
+    """Stepping beams: spacing between rows [m]; 0 merges them into one beam."""
+    gap_width: tuple[float, float] = (0.1, 0.7)
+    """Gaps: gap width [m]."""
+    gap_platform_length: float = 1.0
+    """Gaps: length of the platforms between gaps [m]."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "resolution", "tile_width", "start_length", "goal_length", "sparse_length",
+                  "beam_stone_length", "stepping_beam_stone_width", "gap_platform_length", "stepping_beam_rows")
+        _check(self.resolution <= 0.025, "TerrainConfig.resolution", self.resolution, "0 < resolution <= 0.025 m")
+        _check(self.sparse_length >= 6.0, "TerrainConfig.sparse_length", self.sparse_length, ">= 6.0 m")
+        _non_negative(self, "height_variation", "low_randomness_scale")
+        _range(self, "pit_depth", 0.05, 5.0)
+        for name in ("stone_size", "stone_gap_x", "stone_gap_y", "beam_width", "stepping_beam_length",
+                     "stepping_beam_gap", "gap_width"):
+            lo, hi = getattr(self, name)
+            _check(lo > 0 and hi > 0, f"TerrainConfig.{name}", (lo, hi), "positive sizes")
+        for name in ("stone_jitter", "row_jitter"):
+            lo, hi = getattr(self, name)
+            _check(0 <= lo < 0.5 and 0 <= hi < 0.5, f"TerrainConfig.{name}", (lo, hi),
+                   "fractions in [0, 0.5): larger offsets would push a stone out of its cell into its neighbour")
+        _check(self.low_randomness_scale <= 1.0, "TerrainConfig.low_randomness_scale", self.low_randomness_scale,
+               "0 <= scale <= 1")
+        for name in ("stone_size", "beam_width"):
+            _check(max(getattr(self, name)) <= self.tile_width, f"TerrainConfig.{name}", getattr(self, name),
+                   f"stones no wider than the tile ({self.tile_width} m)")
+        lo, hi = self.beam_row_offset
+        _check(min(lo, hi) >= 0 and max(lo, hi) + max(self.beam_width) <= self.tile_width,
+               "TerrainConfig.beam_row_offset", (lo, hi), "offsets >= 0 that keep both rows on the tile")
+        rows_w = self.stepping_beam_rows * self.stepping_beam_stone_width + (self.stepping_beam_rows - 1) * max(
+            self.stepping_beam_spacing_y)
+        _check(rows_w <= self.tile_width, "TerrainConfig.stepping_beam_stone_width", self.stepping_beam_stone_width,
+               f"rows x width + spacing <= tile width {self.tile_width} m (got {rows_w:.3f} m)")
+        _check(min(self.stepping_beam_spacing_y) >= 0, "TerrainConfig.stepping_beam_spacing_y",
+               self.stepping_beam_spacing_y, "spacings >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CurriculumConfig:
+    """Terrain curricula: the level curriculum (Rudin et al. 2022) and the terrain progressive curriculum
+    (paper, Sec. II-C)."""
+
+    level_curriculum: bool = True
+    """Move an env up a level after it walks more than half the track, down after it covers less than half
+    the commanded distance."""
+    max_init_level: int = 4
+    """Initial levels are drawn uniformly from 0..max_init_level."""
+    progressive: bool = True
+    """Sparse-class envs start on lower-randomness stones and move to the other sparse types with p_prog;
+    when off, they draw uniformly from all four sparse types from the start."""
+    p_max: float = 0.7
+    """Final p_prog."""
+    progress_start: int = 100
+    """T_start [PPO iterations]."""
+    progress_end: int = 1000
+    """T_end [PPO iterations]."""
+    class_weights: tuple[float, float, float] = (0.6, 0.2, 0.2)
+    """Shares of envs on the sparse types, on gaps and on flat terrain (mixed terrain)."""
+    variants: int = 4
+    """Random tiles per (type, level)."""
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.max_init_level < NUM_LEVELS, "CurriculumConfig.max_init_level", self.max_init_level,
+               f"0-{NUM_LEVELS - 1}")
+        _check(0 <= self.p_max <= 1, "CurriculumConfig.p_max", self.p_max, "0 <= p_max <= 1")
+        _check(0 <= self.progress_start < self.progress_end, "CurriculumConfig.progress_start/progress_end",
+               (self.progress_start, self.progress_end), "0 <= T_start < T_end")
+        _check(all(w >= 0 for w in self.class_weights) and sum(self.class_weights) > 0,
+               "CurriculumConfig.class_weights", self.class_weights, "non-negative shares with a positive sum")
+        _positive(self, "variants")
+
+
 @dataclass(frozen=True, kw_only=True)
 class TerminationConfig:
     """Episode ends. Timeouts are truncations (they bootstrap); the rest are terminations."""
@@ -186,6 +311,8 @@ class TerminationConfig:
     """Terminate when |pitch| exceeds this [rad]."""
     torso_contact: bool = True
     """Terminate when the torso touches anything."""
+    min_base_height: float = -0.1
+    """Terminate when the base drops below this height [m] (platform tops are at 0: fell into a pit)."""
 
     def __post_init__(self) -> None:
         _positive(self, "episode_s", "max_roll", "max_pitch")
@@ -238,8 +365,14 @@ class EnvConfig:
 
     num_envs: int = 1024
     """Number of parallel environments."""
-    terrain: Literal["flat"] = "flat"
-    """Terrain; the sparse-foothold terrains come with the terrain issue."""
+    terrain: str = "flat"
+    """'flat' (a plane), 'mixed' (every tile type with the curricula), or one tile type (see TERRAIN_TYPES)."""
+    level: int = -1
+    """Fixed tile level 0-9 for every env (eval); -1 lets the curricula choose."""
+    privileged_heightmaps: bool = False
+    """Add H^b and H^f to the critic's privileged state s_t."""
+    policy_heightmaps: bool = False
+    """Give the actor the ground-truth H^b and H^f (the HMap GT upper bound)."""
     action_clip: float = 100.0
     """Actions are clipped to +-action_clip before scaling."""
     contact_threshold: float = 1.0
@@ -249,10 +382,18 @@ class EnvConfig:
     rewards: RewardConfig = field(default_factory=RewardConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
+    terrain_cfg: TerrainConfig = field(default_factory=TerrainConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
 
     def __post_init__(self) -> None:
         _check(isinstance(self.num_envs, int) and self.num_envs > 0, "EnvConfig.num_envs", self.num_envs,
                "an integer >= 1")
+        allowed = ("flat", "mixed", "stepping_stones") + TERRAIN_TYPES
+        _check(self.terrain in allowed, "EnvConfig.terrain", self.terrain, f"one of {list(allowed)}")
+        _check(self.level == -1 or 0 <= self.level < NUM_LEVELS, "EnvConfig.level", self.level,
+               f"-1 (curriculum) or 0-{NUM_LEVELS - 1}")
+        _check(not (self.level >= 0 and self.terrain == "mixed"), "EnvConfig.level", self.level,
+               "-1 with terrain 'mixed' (a fixed level needs a single tile type)")
         _positive(self, "action_clip", "contact_threshold")
 
 
@@ -320,6 +461,9 @@ class TrainConfig:
     """Write a checkpoint every this many iterations."""
     torch_threads: int = 0
     """torch intra-op threads; 0 uses every core."""
+    init_from: str = ""
+    """Warm start a new run from this checkpoint's policy: equal-shaped tensors are copied, and inputs this
+    run adds after the checkpoint's (heightmaps after the proprioception) start from zero weights."""
 
     def __post_init__(self) -> None:
         _positive(self, "max_iterations", "save_interval")

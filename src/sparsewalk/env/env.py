@@ -43,7 +43,6 @@ class LocomotionEnv:
         self.num_envs = n = ec.num_envs
         self.dt = cfg.sim.control_dt
         self.gen = torch.Generator().manual_seed(seed)
-        self.backend = make_backend(cfg.sim, n)
         self.max_episode_steps = int(round(ec.termination.episode_s / self.dt))
         self.resample_steps = max(1, int(round(ec.commands.resample_s / self.dt)))
         rc = ec.randomization
@@ -57,9 +56,32 @@ class LocomotionEnv:
         self.obs_noise = obs_mod.proprio_noise(ec.obs)
         self.rewards = reward_table(ec.rewards)
         self.history_len = ec.obs.history
-        self.policy_obs_dim = self.history_len * obs_mod.PROPRIO_DIM
-        self.critic_obs_dim = obs_mod.PROPRIO_DIM + obs_mod.PRIVILEGED_DIM
+        self.policy_obs_dim, self.critic_obs_dim = obs_mod.obs_dims(ec)
         self.num_actions = 12
+        self.need_heightmaps = ec.policy_heightmaps or ec.privileged_heightmaps
+
+        # Terrain: a pool of tile models and the curricula, or a plain floor.
+        self.pool = self.curriculum = self.sampler = None
+        self.tile = torch.zeros(n, dtype=torch.long)
+        self.spawn_xy = torch.zeros(n, 2)
+        if ec.terrain != "flat":
+            from sparsewalk.sensors.heightmap import HeightSampler
+            from sparsewalk.terrain.curriculum import TerrainCurriculum
+            from sparsewalk.terrain.generators import resolve_type
+            from sparsewalk.terrain.world import TerrainPool
+            from sparsewalk.config import TERRAIN_TYPES
+
+            mode = ec.terrain if ec.terrain == "mixed" else resolve_type(ec.terrain)
+            types = TERRAIN_TYPES if mode == "mixed" else (mode,)
+            levels = (ec.level,) if ec.level >= 0 else tuple(range(10))
+            self.pool = TerrainPool(types, ec.terrain_cfg, cfg.sim, ec.curriculum.variants, seed, levels)
+            self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, mode, ec.level, self.gen)
+            self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
+                                         ec.terrain_cfg.tile_width)
+        elif self.need_heightmaps:
+            raise ValueError("heightmaps need a terrain: set --env.terrain to 'mixed' or a tile type")
+        self.heightmaps: torch.Tensor | None = None
+        self.backend = make_backend(cfg.sim, n, self.pool.models[0] if self.pool is not None else None)
 
         self.actions = torch.zeros(n, 12)
         self.last_actions = torch.zeros(n, 12)
@@ -125,6 +147,8 @@ class LocomotionEnv:
                 self.backend.set_state(ids, self.backend.qpos[ids].clone(), qvel)
 
         if len(ended):
+            if self.curriculum is not None:
+                self._update_curriculum(ended, s)
             self._reset_envs(ended)
             s = self._read_state()
             s.foot_contact[ended] = False
@@ -132,7 +156,25 @@ class LocomotionEnv:
         obs = self._observe(ended)
         return StepResult(obs, reward, terminated, truncated, final_critic, episode)
 
+    def set_iteration(self, iteration: int) -> None:
+        """Training progress T for the terrain progressive curriculum."""
+        if self.curriculum is not None:
+            self.curriculum.set_iteration(iteration)
+
+    def distance_walked(self, s: RobotState | None = None) -> torch.Tensor:
+        """(N,) progress along the track (+x) from the spawn point [m]."""
+        s = s or self.state
+        return s.base_pos[:, 0] - self.spawn_xy[:, 0]
+
     # -- internals --------------------------------------------------------------------------------
+    def _update_curriculum(self, ids: torch.Tensor, s: RobotState) -> None:
+        pool = self.pool
+        tiles = self.tile[ids]
+        distance = s.base_pos[ids, 0] - self.spawn_xy[ids, 0]
+        commanded = self.commands[ids, 0] * self.cfg.env.termination.episode_s
+        track = pool.sparse_end[tiles] - pool.sparse_start[tiles]
+        self.curriculum.update_levels(ids, distance, commanded, track)
+
     def _read_state(self) -> RobotState:
         b, lay = self.backend, self.backend.sensors
         qpos = b.qpos.to(torch.float32)
@@ -144,13 +186,25 @@ class LocomotionEnv:
         dof_vel = qvel[:, 6:]
         # The contact sensor reports the force of the geom on the world; negate to get the force on the robot.
         foot_force = -sens[:, lay.foot_force].view(n, 4, 3)
+        foot_pos = sens[:, lay.foot_pos].view(n, 4, 3)
+        if self.pool is not None:
+            idx, ok = self.sampler.cells(self.tile, foot_pos[..., :2])
+            code = self.pool.masks.view(-1)[idx].long()
+            feet_edge = torch.where(ok, self.pool.edge_penalty[code], torch.zeros(()))
+        else:
+            feet_edge = torch.zeros(n, 4)
+        rpy = roll_pitch_yaw(quat)
+        if self.need_heightmaps:
+            hb = self.sampler.body_map(self.tile, qpos[:, :3], rpy[:, 2])
+            hf = self.sampler.foot_maps(self.tile, qpos[:, :3], rpy[:, 2], foot_pos[..., :2])
+            self.heightmaps = torch.cat([hb.reshape(n, -1), hf.reshape(n, -1)], -1)
         return RobotState(
             base_pos=qpos[:, :3],
             base_quat=quat,
             lin_vel=quat_rotate_inverse(quat, qvel[:, :3]),
             ang_vel=qvel[:, 3:6],
             gravity=gravity,
-            rpy=roll_pitch_yaw(quat),
+            rpy=rpy,
             dof_pos=qpos[:, 7:],
             dof_vel=dof_vel,
             dof_acc=(dof_vel - self.last_dof_vel) / self.dt,
@@ -164,6 +218,8 @@ class LocomotionEnv:
             last_last_actions=self.last_last_actions,
             default_pose=self.default_pose,
             foot_contact=foot_force[..., 2].abs() > self.cfg.env.contact_threshold,
+            foot_pos=foot_pos,
+            feet_edge=feet_edge,
         )
 
     def _terminated(self, s: RobotState) -> torch.Tensor:
@@ -171,11 +227,14 @@ class LocomotionEnv:
         fall = (s.rpy[:, 0].abs() > tc.max_roll) | (s.rpy[:, 1].abs() > tc.max_pitch)
         if tc.torso_contact:
             fall |= s.torso_contact
-        return fall
+        return fall | (s.base_pos[:, 2] < tc.min_base_height)
 
     def _critic_obs(self, s: RobotState) -> torch.Tensor:
         o = obs_mod.proprio(s, self.obs_scales, self.cfg.env.obs.clip)
-        return torch.cat([o, obs_mod.privileged(s, self.cfg.env.obs)], -1)
+        parts = [o, obs_mod.privileged(s, self.cfg.env.obs)]
+        if self.cfg.env.privileged_heightmaps:
+            parts.append(self.heightmaps)
+        return torch.cat(parts, -1)
 
     def _observe(self, reset_ids: torch.Tensor) -> dict[str, torch.Tensor]:
         s = self.state
@@ -184,8 +243,13 @@ class LocomotionEnv:
         self.history = torch.cat([self.history[:, 1:], noisy[:, None]], dim=1)
         if len(reset_ids):
             self.history[reset_ids] = noisy[reset_ids, None].expand(-1, self.history_len, -1)
-        critic = torch.cat([clean, obs_mod.privileged(s, self.cfg.env.obs)], -1)
-        return {"policy": self.history.reshape(self.num_envs, -1), "critic": critic}
+        critic = [clean, obs_mod.privileged(s, self.cfg.env.obs)]
+        policy = [self.history.reshape(self.num_envs, -1)]
+        if self.cfg.env.privileged_heightmaps:
+            critic.append(self.heightmaps)
+        if self.cfg.env.policy_heightmaps:
+            policy.append(self.heightmaps)
+        return {"policy": torch.cat(policy, -1), "critic": torch.cat(critic, -1)}
 
     def _reset_envs(self, ids: torch.Tensor) -> None:
         k = len(ids)
@@ -213,6 +277,14 @@ class LocomotionEnv:
             base_vel = torch.zeros(k, 6)
 
         qpos = torch.zeros(k, self.backend.nq)
+        if self.pool is not None:
+            tiles = self.curriculum.sample_tiles(ids)
+            changed = tiles != self.tile[ids]
+            if changed.any():
+                self.backend.set_models(ids[changed], [self.pool.models[int(t)] for t in tiles[changed]])
+            self.tile[ids] = tiles
+            self.spawn_xy[ids] = self.pool.spawn[tiles]
+            qpos[:, :2] = self.spawn_xy[ids]
         qpos[:, 2] = self.spawn_height
         qpos[:, 3] = 1.0
         qpos[:, 7:] = torch.maximum(torch.minimum(self.default_pose * joint_scale, self.joint_upper), self.joint_lower)
@@ -245,6 +317,9 @@ class LocomotionEnv:
             "episode_reward": self.episode_reward.clone(),
             "episode_sums": {k: v.clone() for k, v in self.episode_sums.items()},
             "history": self.history.clone(),
+            "tile": self.tile.clone(),
+            "spawn_xy": self.spawn_xy.clone(),
+            "curriculum": self.curriculum.state_dict() if self.curriculum is not None else None,
         }
 
     def load_state_dict(self, st: dict) -> None:
@@ -253,12 +328,18 @@ class LocomotionEnv:
                 f"env state has {st['actions'].shape[0]} envs, this env has {self.num_envs}: "
                 "resume with the same --env.num-envs"
             )
+        if self.pool is not None:
+            self.tile = st["tile"].clone()
+            self.spawn_xy = st["spawn_xy"].clone()
+            self.backend.set_models(torch.arange(self.num_envs), [self.pool.models[int(t)] for t in self.tile])
+            self.curriculum.load_state_dict(st["curriculum"])
         self.backend.load_state_dict(st["backend"])
         self.gen.set_state(st["gen"])
         for k in ("actions", "last_actions", "last_last_actions", "last_dof_vel", "commands", "episode_length",
                   "episode_reward", "history"):
             setattr(self, k, st[k].clone())
-        self.episode_sums = {k: v.clone() for k, v in st["episode_sums"].items()}
+        saved = st["episode_sums"]
+        self.episode_sums = {k: saved[k].clone() if k in saved else torch.zeros(self.num_envs) for k in self.rewards}
         self.state = self._read_state()
 
     def close(self) -> None:

@@ -13,6 +13,17 @@ PRIVILEGED_DIM = 3 + 4
 """s_t = [v (3), foot contacts (4)]."""
 
 
+HEIGHTMAP_DIM = 33 * 17 + 4 * 25
+"""H^b (33 x 17) and H^f (4 feet x 5 x 5), flattened."""
+
+
+def obs_dims(env_cfg) -> tuple[int, int]:
+    """(actor, critic) input sizes for an :class:`EnvConfig`."""
+    actor = env_cfg.obs.history * PROPRIO_DIM + (HEIGHTMAP_DIM if env_cfg.policy_heightmaps else 0)
+    critic = PROPRIO_DIM + PRIVILEGED_DIM + (HEIGHTMAP_DIM if env_cfg.privileged_heightmaps else 0)
+    return actor, critic
+
+
 def proprio_scales(cfg: ObsConfig) -> torch.Tensor:
     """(45,) multiplicative scales of o_t."""
     return torch.cat([

@@ -77,6 +77,11 @@ def stumble(s: RobotState, cfg: RewardConfig) -> torch.Tensor:
     return (fxy > 4.0 * fz).any(dim=-1).float()
 
 
+def feet_edge(s: RobotState, cfg: RewardConfig) -> torch.Tensor:
+    """sum_i c_i sum_d omega_d E_d[p_i] (paper eq. 3, before its negative weight)."""
+    return (s.foot_contact.float() * s.feet_edge).sum(-1)
+
+
 REWARD_FUNCTIONS: dict[str, RewardFn] = {
     "lin_vel_tracking": lin_vel_tracking,
     "ang_vel_tracking": ang_vel_tracking,
@@ -91,6 +96,7 @@ REWARD_FUNCTIONS: dict[str, RewardFn] = {
     "joint_error": joint_error,
     "collision": collision,
     "stumble": stumble,
+    "feet_edge": feet_edge,
 }
 
 

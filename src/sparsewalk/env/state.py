@@ -33,3 +33,5 @@ class RobotState:
     last_last_actions: torch.Tensor  # (N, 12) a_{t-2}
     default_pose: torch.Tensor  # (12,)
     foot_contact: torch.Tensor  # (N, 4) bool
+    foot_pos: torch.Tensor  # (N, 4, 3) world positions of the foot centres
+    feet_edge: torch.Tensor  # (N, 4) sum_d omega_d E_d[p_i] at each foot (0 on flat ground)

@@ -25,10 +25,11 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
                 f"checkpoint {path} was trained with preset {cfg.preset!r}, not the requested {preset!r}: "
                 f"pass --preset {cfg.preset} or a checkpoint of {preset!r}"
             )
-    from sparsewalk.env.observations import PRIVILEGED_DIM, PROPRIO_DIM
+    from sparsewalk.env.observations import obs_dims
 
     p = cfg.ppo
-    policy = ActorCritic(cfg.env.obs.history * PROPRIO_DIM, PROPRIO_DIM + PRIVILEGED_DIM, 12, p.actor_hidden,
+    actor_dim, critic_dim = obs_dims(cfg.env)
+    policy = ActorCritic(actor_dim, critic_dim, 12, p.actor_hidden,
                          p.critic_hidden, p.init_noise_std, p.normalize_obs)
     try:
         policy.load_state_dict(payload["policy"])

@@ -28,6 +28,15 @@ CAMERA_SITE = "head_camera"
 # Default pose (action = 0), from the maker's legged_gym config: HipX 0.0, HipY -1.0, Knee 1.8 rad.
 DEFAULT_POSE = tuple(v for _ in LEG_NAMES for v in (0.0, -1.0, 1.8))
 
+
+def _tensor(values):
+    import torch
+
+    return torch.tensor(values, dtype=torch.float32)
+
+
+DEFAULT_POSE_TENSOR = _tensor(DEFAULT_POSE)
+
 # Joint ranges from the URDF [rad].
 JOINT_RANGES = {
     "HipX": (-0.523, 0.523),

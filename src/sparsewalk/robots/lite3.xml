@@ -189,5 +189,9 @@
     <actuatorfrc name="HR_HipX_torque" actuator="HR_HipX"/>
     <actuatorfrc name="HR_HipY_torque" actuator="HR_HipY"/>
     <actuatorfrc name="HR_Knee_torque" actuator="HR_Knee"/>
+    <framepos name="FL_foot_pos" objtype="site" objname="FL_foot_site"/>
+    <framepos name="FR_foot_pos" objtype="site" objname="FR_foot_site"/>
+    <framepos name="HL_foot_pos" objtype="site" objname="HL_foot_site"/>
+    <framepos name="HR_foot_pos" objtype="site" objname="HR_foot_site"/>
   </sensor>
 </mujoco>

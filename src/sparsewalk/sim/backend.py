@@ -27,6 +27,8 @@ class SensorLayout:
     """1: number of torso contacts found."""
     joint_torque: slice
     """12: actuator torques [N m]."""
+    foot_pos: slice
+    """4 x 3: world positions of the foot centres [m]."""
 
 
 class PhysicsBackend(Protocol):
@@ -58,6 +60,9 @@ class PhysicsBackend(Protocol):
     def set_params(self, env_ids: torch.Tensor, params: dict[str, torch.Tensor]) -> None:
         """Set randomised parameters (keys: friction, added_mass, com_offset, kp, kd) of ``env_ids``."""
 
+    def set_models(self, env_ids: torch.Tensor, models: list) -> None:
+        """Step ``env_ids`` with these models (a terrain tile each); randomised parameters are kept."""
+
     def state_dict(self) -> dict:
         """Everything needed to continue exactly (physics state, per-env parameters)."""
 
@@ -68,10 +73,11 @@ class PhysicsBackend(Protocol):
         """Release threads and buffers."""
 
 
-def make_backend(cfg: SimConfig, num_envs: int) -> PhysicsBackend:
-    """Build the backend named by ``cfg.backend``."""
+def make_backend(cfg: SimConfig, num_envs: int, template=None) -> PhysicsBackend:
+    """Build the backend named by ``cfg.backend``; ``template`` is the model every env starts with
+    (default: the robot on a flat floor)."""
     if cfg.backend == "mujoco":
         from sparsewalk.sim.mujoco_cpu import MujocoCpuBackend
 
-        return MujocoCpuBackend(cfg, num_envs)
+        return MujocoCpuBackend(cfg, num_envs, template)
     raise ConfigError(f"unknown sim backend {cfg.backend!r}: allowed ['mujoco']")

@@ -43,16 +43,17 @@ def sensor_layout(model: mujoco.MjModel) -> SensorLayout:
         leg_force=span("FL_thigh_contact", 8, 3),
         torso_contact=span("torso_contact", 1, 1),
         joint_torque=span("FL_HipX_torque", 12, 1),
+        foot_pos=span("FL_foot_pos", 4, 3),
     )
 
 
 class MujocoCpuBackend:
     """See module docstring."""
 
-    def __init__(self, cfg: SimConfig, num_envs: int) -> None:
+    def __init__(self, cfg: SimConfig, num_envs: int, template: mujoco.MjModel | None = None) -> None:
         self.cfg = cfg
         self.num_envs = num_envs
-        self.base_model = load_model(cfg)
+        self.base_model = template if template is not None else load_model(cfg)
         m = self.base_model
         self.nq, self.nv, self.nu = m.nq, m.nv, m.nu
         self.nstate = mujoco.mj_stateSize(m, _STATE_SPEC)
@@ -132,6 +133,12 @@ class MujocoCpuBackend:
         for i in ids:
             self._apply(int(i))
 
+    def set_models(self, env_ids: torch.Tensor, models: list) -> None:
+        """Step ``env_ids`` with copies of ``models`` (same size signature), keeping their parameters."""
+        for i, m in zip(env_ids.tolist(), models):
+            self.models[i] = copy.copy(m)
+            self._apply(i)
+
     def _apply(self, i: int) -> None:
         m, p = self.models[i], self._params
         # MuJoCo takes the max of the two geoms' friction, so every geom gets the sampled value.
@@ -151,7 +158,8 @@ class MujocoCpuBackend:
 
     def load_state_dict(self, state: dict) -> None:
         self._state[:] = state["state"]
-        self._sens[:] = state["sens"]
+        if state["sens"].shape == self._sens.shape:  # older checkpoints may have fewer sensors
+            self._sens[:] = state["sens"]
         for k, v in state["params"].items():
             self._params[k][:] = v
         for i in range(self.num_envs):

@@ -30,6 +30,31 @@ def build_policy(cfg: Config, env: LocomotionEnv) -> ActorCritic:
                        p.init_noise_std, p.normalize_obs)
 
 
+def warm_start(policy: ActorCritic, source: dict[str, torch.Tensor]) -> list[str]:
+    """Copy a checkpoint's policy tensors into ``policy``; where this policy has more inputs (a wider first
+    layer or normaliser), the checkpoint's part is copied into the leading slice and the rest keeps zero
+    weights / unit statistics. Returns the names of the tensors copied."""
+    own = policy.state_dict()
+    copied = []
+    with torch.no_grad():
+        for name, dst in own.items():
+            src = source.get(name)
+            if src is None or src.dim() != dst.dim():
+                continue
+            if src.shape == dst.shape:
+                dst.copy_(src)
+            elif src.dim() == 2 and src.shape[0] == dst.shape[0] and src.shape[1] < dst.shape[1]:
+                dst.zero_()
+                dst[:, : src.shape[1]] = src
+            elif src.dim() == 1 and src.shape[0] < dst.shape[0] and ("norm" in name):
+                dst[: src.shape[0]] = src
+            else:
+                continue
+            copied.append(name)
+    policy.load_state_dict(own)
+    return copied
+
+
 def set_threads(n: int) -> None:
     torch.set_num_threads(n or os.cpu_count() or 1)
 
@@ -66,6 +91,8 @@ class Trainer:
         if payload is not None:
             self._load(payload)
         else:
+            if cfg.train.init_from:
+                warm_start(self.policy, ckpt.load(cfg.train.init_from)["policy"])
             self.obs = self.env.reset()
         self.writer = None
         self._recent: dict[str, list[float]] = {}
@@ -107,6 +134,7 @@ class Trainer:
         env, pol, st, gamma = self.env, self.policy, self.storage, self.cfg.ppo.gamma
         st.clear()
         pol.eval()
+        env.set_iteration(self.iteration)
         for _ in range(self.cfg.ppo.num_steps):
             a_obs, c_obs = self.obs["policy"], self.obs["critic"]
             pol.update_normalizers(a_obs, c_obs)

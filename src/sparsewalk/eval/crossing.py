@@ -1,0 +1,106 @@
+"""The paper's crossing metrics (Sec. III-C) on one tile type and level.
+
+Every robot runs one episode on a tile of the given type and level (robots are spread over ``tiles``
+randomly generated tiles) with a fixed forward command and no domain randomisation:
+- success: the base crosses the whole sparse part (at least 6 m) before a fall;
+- traversal: progress over the sparse part before the fall (or the timeout) / its length, clipped to [0, 1];
+- MEV: touchdowns (a foot's contact switching on) inside an edge mask / all touchdowns, counted until the
+  robot succeeds or falls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from sparsewalk.config import Config
+from sparsewalk.env import LocomotionEnv
+
+
+def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: int, vx: float) -> Config:
+    e = cfg.env
+    return dataclasses.replace(cfg, env=dataclasses.replace(
+        e, num_envs=robots, terrain=terrain, level=level,
+        randomization=dataclasses.replace(e.randomization, enabled=False),
+        commands=dataclasses.replace(e.commands, lin_vel_x=(vx, vx), min_forward=0.0, resample_s=1e9),
+        curriculum=dataclasses.replace(e.curriculum, variants=tiles, level_curriculum=False),
+    ))
+
+
+@torch.no_grad()
+def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int = 500, tiles: int = 10,
+                      vx: float = 0.8, seed: int = 1, progress: bool = True) -> dict:
+    ecfg = crossing_config(cfg, terrain, level, robots, tiles, vx)
+    env = LocomotionEnv(ecfg, seed=seed)
+    obs = env.reset()
+    pool, n = env.pool, env.num_envs
+    start, end = pool.sparse_start[env.tile], pool.sparse_end[env.tile]
+    tile_of_robot = env.tile.clone()
+    live = torch.ones(n, dtype=torch.bool)  # still in the first episode, neither crossed nor fallen
+    success = torch.zeros(n, dtype=torch.bool)
+    fell = torch.zeros(n, dtype=torch.bool)
+    best = torch.zeros(n)
+    last_contact = torch.ones(n, 4, dtype=torch.bool)
+    touchdowns = torch.zeros(n)
+    violations = torch.zeros(n)
+    for _ in tqdm(range(env.max_episode_steps), desc=f"eval {terrain} L{level}", unit="step", disable=not progress,
+                  leave=False):
+        res = env.step(act(obs["policy"]))
+        s = env.state
+        ended = res.terminated | res.truncated
+        # The state reached by this step, before any reset: final_critic_obs keeps it for ended envs, but the
+        # position is simplest read before resets, so ended envs use their last recorded progress.
+        x = torch.where(ended, best + start, s.base_pos[:, 0])
+        best = torch.where(live, torch.maximum(best, x - start), best)
+        td = s.foot_contact & ~last_contact & live[:, None] & ~ended[:, None]
+        touchdowns += td.sum(-1)
+        violations += (td & (s.feet_edge > 0)).sum(-1)
+        last_contact = s.foot_contact.clone()
+        crossed = live & ~ended & (s.base_pos[:, 0] >= end)
+        success |= crossed
+        fell |= live & res.terminated & ~crossed
+        live &= ~(ended | crossed)
+        obs = res.obs
+        if not live.any():
+            break
+    env.close()
+    length = end - start
+    traversal = torch.where(success, torch.ones(n), (best / length).clamp(0, 1))
+    per_tile = {}
+    for t in tile_of_robot.unique().tolist():
+        m = tile_of_robot == t
+        per_tile[int(t)] = {"robots": int(m.sum()), "success_rate": float(success[m].float().mean())}
+    total_td = float(touchdowns.sum())
+    return {
+        "terrain": terrain, "level": level, "robots": n, "tiles": len(per_tile), "vx": vx, "seed": seed,
+        "success_rate": float(success.float().mean()),
+        "traversal_rate": float(traversal.mean()), "traversal_std": float(traversal.std()) if n > 1 else 0.0,
+        "mev": float(violations.sum()) / total_td if total_td else 0.0,
+        "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td),
+        "sparse_length_m": float(length.mean()), "per_tile": per_tile,
+    }
+
+
+def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
+    lines = [f"# Crossing eval: `{checkpoint}`", "",
+             "Success: crossing the whole sparse part (>= 6 m) without a fall. Traversal: progress before a "
+             "fall / sparse length. MEV: touchdowns in an edge mask / all touchdowns.", "",
+             "| terrain | level | robots | tiles | vx cmd | success | traversal | MEV |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['terrain']} | {r['level']} | {r['robots']} | {r['tiles']} | {r['vx']:.2f} | "
+                     f"{r['success_rate']:.3f} | {r['traversal_rate']:.3f} ± {r['traversal_std']:.3f} | "
+                     f"{r['mev']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_crossing(rows: list[dict], out_prefix: Path, checkpoint: str) -> tuple[Path, Path]:
+    out_prefix.parent.mkdir(parents=True, exist_ok=True)
+    jp, mp = out_prefix.with_suffix(".json"), out_prefix.with_suffix(".md")
+    jp.write_text(json.dumps({"checkpoint": checkpoint, "results": rows}, indent=2) + "\n")
+    mp.write_text(crossing_markdown(rows, checkpoint))
+    return jp, mp

@@ -1,0 +1,1 @@
+"""Exteroceptive sensors: ground-truth heightmaps (depth comes with the depth issue)."""

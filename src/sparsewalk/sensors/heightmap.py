@@ -1,0 +1,94 @@
+"""Ground-truth heightmaps sampled from the tiles' dense height grids (torch, batched).
+
+H^b (body map): a 33 x 17 grid in the robot's yaw-aligned frame, x from -0.5 m (behind) to +1.1 m (ahead),
+y from -0.4 m to +0.4 m, 5 cm apart (both ends included), stored x-major: H^b[n, i, j] is at
+x = -0.5 + 0.05 i, y = -0.4 + 0.05 j.
+H^f (foot patches): for each foot, a 5 x 5 grid from -0.1 m to +0.1 m around the foot, yaw-aligned, 5 cm apart.
+
+Height reference: every value is the terrain height minus the base height, h(p) - z_base [m], clipped to
+[-1.5, 1.0]; on flat ground at the nominal stance this is about -0.28.
+"""
+
+from __future__ import annotations
+
+import torch
+
+BODY_X = (-0.5, 1.1)
+BODY_Y = (-0.4, 0.4)
+BODY_RES = 0.05
+BODY_SHAPE = (33, 17)
+FOOT_HALF = 0.1
+FOOT_SHAPE = (5, 5)
+HEIGHT_CLIP = (-1.5, 1.0)
+
+
+def body_points() -> torch.Tensor:
+    """(561, 2) body-frame sample offsets, x-major."""
+    xs = torch.linspace(BODY_X[0], BODY_X[1], BODY_SHAPE[0])
+    ys = torch.linspace(BODY_Y[0], BODY_Y[1], BODY_SHAPE[1])
+    gx, gy = torch.meshgrid(xs, ys, indexing="ij")
+    return torch.stack([gx.reshape(-1), gy.reshape(-1)], -1)
+
+
+def foot_points() -> torch.Tensor:
+    """(25, 2) offsets around a foot, x-major."""
+    r = torch.linspace(-FOOT_HALF, FOOT_HALF, FOOT_SHAPE[0])
+    gx, gy = torch.meshgrid(r, r, indexing="ij")
+    return torch.stack([gx.reshape(-1), gy.reshape(-1)], -1)
+
+
+class HeightSampler:
+    """Nearest-cell lookups into a stack of tile grids.
+
+    grids: (P, H, W) float32 tile height grids (padded with each tile's pit floor); cell (i, j) has its
+    centre at x = (j + 0.5) res, y = -width/2 + (i + 0.5) res in the tile frame, which is the world frame of
+    each env's model. ``floor``: (P,) height outside a tile.
+    """
+
+    def __init__(self, grids: torch.Tensor, floor: torch.Tensor, res: float, width: float) -> None:
+        self.grids = grids.contiguous()
+        self.flat = self.grids.view(-1)
+        self.floor = floor
+        self.P, self.H, self.W = grids.shape
+        self.res, self.width = res, width
+        self.body = body_points()
+        self.foot = foot_points()
+
+    def cells(self, tile: torch.Tensor, xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flat cell indices (N, K) into the grid stack for world points xy (N, K, 2), and an in-tile mask."""
+        j = torch.floor(xy[..., 0] / self.res).long()
+        i = torch.floor((xy[..., 1] + self.width / 2) / self.res).long()
+        ok = (i >= 0) & (i < self.H) & (j >= 0) & (j < self.W)
+        idx = tile[:, None] * (self.H * self.W) + i.clamp(0, self.H - 1) * self.W + j.clamp(0, self.W - 1)
+        return idx, ok
+
+    def heights(self, tile: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+        """(N, K) terrain heights at world points xy (N, K, 2) of envs on tiles ``tile`` (N,)."""
+        idx, ok = self.cells(tile, xy)
+        h = self.flat[idx]
+        return torch.where(ok, h, self.floor[tile][:, None])
+
+    def body_map(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+        """(N, 33, 17) H^b."""
+        xy = _yaw_transform(self.body, base_pos[:, :2], yaw)
+        h = self.heights(tile, xy) - base_pos[:, 2:3]
+        return h.clamp(*HEIGHT_CLIP).view(-1, *BODY_SHAPE)
+
+    def foot_maps(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor,
+                  feet_xy: torch.Tensor) -> torch.Tensor:
+        """(N, 4, 5, 5) H^f around the four feet (feet_xy: (N, 4, 2) world)."""
+        n = tile.shape[0]
+        c, s = torch.cos(yaw)[:, None, None], torch.sin(yaw)[:, None, None]
+        ox, oy = self.foot[:, 0], self.foot[:, 1]
+        px = feet_xy[..., 0:1] + c * ox - s * oy  # (N, 4, 25)
+        py = feet_xy[..., 1:2] + s * ox + c * oy
+        xy = torch.stack([px, py], -1).view(n, -1, 2)
+        h = self.heights(tile, xy) - base_pos[:, 2:3]
+        return h.clamp(*HEIGHT_CLIP).view(n, 4, *FOOT_SHAPE)
+
+
+def _yaw_transform(points: torch.Tensor, origin: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+    c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
+    x = origin[:, 0:1] + c * points[:, 0] - s * points[:, 1]
+    y = origin[:, 1:2] + s * points[:, 0] + c * points[:, 1]
+    return torch.stack([x, y], -1)

@@ -1,0 +1,104 @@
+"""Terrain curricula: which tile (type, level) every env walks on after each reset."""
+
+from __future__ import annotations
+
+import torch
+
+from sparsewalk.config import NUM_LEVELS, CurriculumConfig
+from sparsewalk.terrain.world import TerrainPool
+
+SPARSE_TYPES = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams")
+ADVANCED_TYPES = ("stepping_stones_high", "balance_beams", "stepping_beams")
+"""Where the progressive curriculum sends sparse-class envs with probability p_prog."""
+
+
+def p_prog(iteration: float, cfg: CurriculumConfig) -> float:
+    """clip(p_max (T - T_start) / (T_end - T_start), 0, p_max)."""
+    p = cfg.p_max * (iteration - cfg.progress_start) / (cfg.progress_end - cfg.progress_start)
+    return float(min(max(p, 0.0), cfg.p_max))
+
+
+class TerrainCurriculum:
+    """Per-env terrain class, type and level.
+
+    mode 'mixed': envs are split by ``class_weights`` into sparse, gaps and flat classes (fixed per env);
+    sparse-class envs draw their type at every reset (progressive curriculum). Otherwise ``mode`` is one tile
+    type for every env. ``fixed_level`` >= 0 pins every env to that level.
+    """
+
+    def __init__(self, cfg: CurriculumConfig, pool: TerrainPool, num_envs: int, mode: str, fixed_level: int,
+                 gen: torch.Generator) -> None:
+        self.cfg, self.pool, self.gen = cfg, pool, gen
+        self.mode, self.fixed_level = mode, fixed_level
+        self.iteration = 0
+        t = {name: i for i, name in enumerate(pool.types)}
+        self.type_ids = t
+        n = num_envs
+        if mode == "mixed":
+            w = torch.tensor(cfg.class_weights, dtype=torch.float64)
+            counts = torch.floor(w / w.sum() * n).long()
+            counts[0] += n - counts.sum()
+            self.env_class = torch.repeat_interleave(torch.arange(3), counts)  # 0 sparse, 1 gaps, 2 flat
+        else:
+            self.env_class = torch.full((n,), -1, dtype=torch.long)
+        self.type = torch.zeros(n, dtype=torch.long)
+        if fixed_level >= 0:
+            self.level = torch.full((n,), fixed_level, dtype=torch.long)
+        else:
+            self.level = torch.randint(0, cfg.max_init_level + 1, (n,), generator=gen)
+        # cell lookup: (types, levels, variants) -> pool index
+        V = max(len(ids) for per_level in pool.cell.values() for ids in per_level.values())
+        self.variants = V
+        levels = sorted(next(iter(pool.cell.values())).keys())
+        table = torch.full((len(pool.types), NUM_LEVELS, V), -1, dtype=torch.long)
+        for name, per_level in pool.cell.items():
+            for lv, ids in per_level.items():
+                table[t[name], lv, : len(ids)] = torch.tensor(ids)
+        self.table = table
+        self.levels_available = levels
+
+    def set_iteration(self, iteration: int) -> None:
+        self.iteration = iteration
+
+    def update_levels(self, ids: torch.Tensor, distance: torch.Tensor, commanded: torch.Tensor,
+                      track_length: torch.Tensor) -> None:
+        """Promote envs that walked more than half the track, demote those that covered less than half the
+        commanded distance; envs promoted past the last level restart at a random level (Rudin et al.)."""
+        if self.fixed_level >= 0 or not self.cfg.level_curriculum or len(ids) == 0:
+            return
+        up = distance > track_length / 2
+        down = (distance < commanded * 0.5) & ~up
+        lv = self.level[ids] + up.long() - down.long()
+        top = lv >= NUM_LEVELS
+        lv = torch.where(top, torch.randint(0, NUM_LEVELS, lv.shape, generator=self.gen), lv)
+        self.level[ids] = lv.clamp(0, NUM_LEVELS - 1)
+
+    def sample_types(self, ids: torch.Tensor) -> None:
+        t = self.type_ids
+        if self.mode != "mixed":
+            self.type[ids] = t[self.mode]
+            return
+        cls = self.env_class[ids]
+        k = len(ids)
+        sparse = torch.full((k,), t["stepping_stones_low"])
+        if self.cfg.progressive:
+            adv = torch.tensor([t[n] for n in ADVANCED_TYPES])[torch.randint(0, 3, (k,), generator=self.gen)]
+            go = torch.rand(k, generator=self.gen) < p_prog(self.iteration, self.cfg)
+            sparse = torch.where(go, adv, sparse)
+        else:
+            sparse = torch.tensor([t[n] for n in SPARSE_TYPES])[torch.randint(0, 4, (k,), generator=self.gen)]
+        out = torch.where(cls == 0, sparse, torch.where(cls == 1, torch.full_like(sparse, t["gaps"]),
+                                                         torch.full_like(sparse, t["flat"])))
+        self.type[ids] = out
+
+    def sample_tiles(self, ids: torch.Tensor) -> torch.Tensor:
+        """Draw types (and a random variant) for ``ids``; returns their pool indices."""
+        self.sample_types(ids)
+        v = torch.randint(0, self.variants, (len(ids),), generator=self.gen)
+        return self.table[self.type[ids], self.level[ids], v]
+
+    def state_dict(self) -> dict:
+        return {"type": self.type.clone(), "level": self.level.clone(), "iteration": self.iteration}
+
+    def load_state_dict(self, st: dict) -> None:
+        self.type, self.level, self.iteration = st["type"].clone(), st["level"].clone(), st["iteration"]

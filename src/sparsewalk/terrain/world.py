@@ -1,0 +1,108 @@
+"""The terrain world: a pool of prebuilt MuJoCo models, one per tile.
+
+The tiles form a grid, rows for levels and columns for types, ``variants`` random tiles per cell. Every env
+owns a copy of one tile's model (the robot plus that tile's static boxes), so moving an env to another level
+or type only swaps the model it is stepped with: no recompilation at reset. Every model is padded to the same
+number of geoms (disabled boxes) so that all of them share one size signature and can be stepped together
+by ``mujoco.rollout``. The dense height grids and edge masks of all tiles are stacked into torch tensors for
+batched lookups.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import torch
+
+from sparsewalk.config import NUM_LEVELS, SimConfig, TerrainConfig
+from sparsewalk.robots import lite3
+from sparsewalk.terrain.edges import edge_masks, edge_penalty_table
+from sparsewalk.terrain.generators import generate
+from sparsewalk.terrain.layout import TileLayout
+
+STONE_RGBA = (0.55, 0.58, 0.52, 1.0)
+PLATFORM_RGBA = (0.42, 0.45, 0.50, 1.0)
+
+
+def build_tile_model(layout: TileLayout, sim: SimConfig, num_boxes: int) -> mujoco.MjModel:
+    """Compile the robot with this tile's boxes (padded to ``num_boxes``); the floor plane becomes the pit."""
+    spec = mujoco.MjSpec.from_file(str(lite3.MJCF_PATH))
+    spec.option.timestep = sim.dt
+    spec.option.iterations = sim.solver_iterations
+    spec.option.ls_iterations = sim.solver_iterations
+    spec.geom("floor").pos = [0.0, 0.0, -layout.pit_depth]
+    w = layout.width
+    for k in range(num_boxes):
+        if k < len(layout.boxes):
+            cx, cy, top, sx, sy, bottom = layout.boxes[k]
+            platform = sy >= w - 1e-9
+            spec.worldbody.add_geom(
+                name=f"tile_box_{k}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[sx / 2, sy / 2, (top - bottom) / 2], pos=[cx, cy, (top + bottom) / 2],
+                contype=1, conaffinity=2, condim=3, rgba=PLATFORM_RGBA if platform else STONE_RGBA,
+            )
+        else:  # padding: same geom count for every tile, never collides, not drawn
+            spec.worldbody.add_geom(name=f"tile_box_{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.01, 0.01],
+                                    pos=[0.0, 0.0, -50.0], contype=0, conaffinity=0, rgba=[0, 0, 0, 0])
+    return spec.compile()
+
+
+@dataclass
+class TileIndex:
+    type: str
+    level: int
+    variant: int
+
+
+class TerrainPool:
+    """All tiles of a run: layouts, MuJoCo models and stacked torch grids.
+
+    Attributes (P = number of tiles):
+        heights: (P, H, W) float32 height grids, padded with each tile's pit floor.
+        masks: (P, H, W) uint8 edge-mask codes (0 none, 1 E_2.5, 2 E_5 ring).
+        floor: (P,) pit floor heights; sparse_start, sparse_end: (P,) x of the sparse part; spawn: (P, 2).
+        cell[type][level]: list of tile indices of that grid cell.
+    """
+
+    def __init__(self, types: tuple[str, ...], cfg: TerrainConfig, sim: SimConfig, variants: int, seed: int,
+                 levels: tuple[int, ...] = tuple(range(NUM_LEVELS)), edge_slope: float = 1.0) -> None:
+        self.types, self.cfg = types, cfg
+        rng = np.random.default_rng(seed)
+        self.layouts: list[TileLayout] = []
+        self.index: list[TileIndex] = []
+        self.cell: dict[str, dict[int, list[int]]] = {t: {} for t in types}
+        for t in types:
+            for lv in levels:
+                for v in range(variants):
+                    self.cell[t].setdefault(lv, []).append(len(self.layouts))
+                    self.layouts.append(generate(t, lv, cfg, rng))
+                    self.index.append(TileIndex(t, lv, v))
+        self.num_boxes = max(len(layout.boxes) for layout in self.layouts)
+        self.models = [build_tile_model(layout, sim, self.num_boxes) for layout in self.layouts]
+        H = max(layout.heights.shape[0] for layout in self.layouts)
+        W = max(layout.heights.shape[1] for layout in self.layouts)
+        P = len(self.layouts)
+        heights = np.empty((P, H, W), dtype=np.float32)
+        masks = np.zeros((P, H, W), dtype=np.uint8)
+        for p, layout in enumerate(self.layouts):
+            heights[p] = -layout.pit_depth
+            h, w = layout.heights.shape
+            heights[p, :h, :w] = layout.heights
+            masks[p] = edge_masks(heights[p], cfg.resolution, edge_slope)
+        self.heights = torch.from_numpy(heights)
+        self.masks = torch.from_numpy(masks)
+        self.edge_penalty = torch.from_numpy(edge_penalty_table())
+        self.floor = torch.tensor([-layout.pit_depth for layout in self.layouts], dtype=torch.float32)
+        self.sparse_start = torch.tensor([layout.sparse_start for layout in self.layouts], dtype=torch.float32)
+        self.sparse_end = torch.tensor([layout.sparse_end for layout in self.layouts], dtype=torch.float32)
+        self.spawn = torch.tensor([layout.spawn for layout in self.layouts], dtype=torch.float32)
+        self.type_id = torch.tensor([types.index(i.type) for i in self.index])
+        self.level = torch.tensor([i.level for i in self.index])
+
+    def __len__(self) -> int:
+        return len(self.layouts)
+
+    def tiles_of(self, type_: str, level: int) -> list[int]:
+        return self.cell[type_][level]

@@ -1,0 +1,217 @@
+"""Terrain generators, edge masks, heightmaps, the tile pool and the curricula."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from sparsewalk.config import NUM_LEVELS, TERRAIN_TYPES, ConfigError, CurriculumConfig, TerrainConfig
+from sparsewalk.sensors.heightmap import BODY_SHAPE, HeightSampler
+from sparsewalk.terrain import generate
+from sparsewalk.terrain.curriculum import TerrainCurriculum, p_prog
+from sparsewalk.terrain.edges import edge_cells, edge_masks
+from sparsewalk.terrain.generators import lerp
+from sparsewalk.terrain.layout import rasterize
+
+CFG = TerrainConfig()
+ALL = [(t, lv) for t in TERRAIN_TYPES for lv in range(NUM_LEVELS)]
+
+
+def _overlap_area(a, b):
+    ix = min(a[0] + a[3] / 2, b[0] + b[3] / 2) - max(a[0] - a[3] / 2, b[0] - b[3] / 2)
+    iy = min(a[1] + a[4] / 2, b[1] + b[4] / 2) - max(a[1] - a[4] / 2, b[1] - b[4] / 2)
+    return max(ix, 0) * max(iy, 0)
+
+
+@pytest.mark.parametrize("type_,level", ALL)
+def test_tile_invariants(type_, level):
+    t = generate(type_, level, CFG, np.random.default_rng(level))
+    b = t.boxes
+    # sizes and the track: start platform, >= 6 m of sparse track, goal platform
+    assert t.sparse_start == CFG.start_length and t.sparse_length >= 6.0 - 1e-9
+    assert t.length >= t.sparse_end + CFG.goal_length - 1e-9
+    assert t.heights.shape == (round(t.width / t.resolution), round(t.length / t.resolution))
+    assert CFG.pit_depth[0] <= t.pit_depth <= CFG.pit_depth[1]
+    # boxes within the tile
+    assert np.all(b[:, 0] - b[:, 3] / 2 >= -1e-9) and np.all(b[:, 0] + b[:, 3] / 2 <= t.length + 1e-9)
+    assert np.all(np.abs(b[:, 1]) + b[:, 4] / 2 <= t.width / 2 + 1e-9)
+    assert np.all(np.abs(b[:, 2]) <= CFG.height_variation + 1e-9) and np.allclose(b[:, 5], -t.pit_depth)
+    # no two boxes overlap (they may touch)
+    for i in range(len(b)):
+        for j in range(i + 1, len(b)):
+            assert _overlap_area(b[i], b[j]) < 1e-9, (i, j)
+    # platforms at height 0 on the spawn and goal
+    assert t.height_at(np.array([t.spawn[0]]), np.array([t.spawn[1]]))[0] == 0.0
+    assert t.height_at(np.array([t.sparse_end + 0.5]), np.array([0.0]))[0] == 0.0
+    assert 0.0 <= t.sparsity() < 1.0
+
+
+@pytest.mark.parametrize("level", [0, 4, 9])
+def test_specified_sizes(level):
+    d = level / 9
+    rng = np.random.default_rng(0)
+    stones = generate("stepping_stones_high", level, CFG, rng)
+    sizes = stones.boxes[stones.boxes[:, 4] < CFG.tile_width - 1e-9][:, 3]
+    np.testing.assert_allclose(sizes, lerp(CFG.stone_size, d))
+    assert stones.params["gap_x"] == pytest.approx(lerp(CFG.stone_gap_x, d))
+    assert stones.params["gap_y"] == pytest.approx(lerp(CFG.stone_gap_y, d))
+    assert stones.params["stone_jitter"] == pytest.approx(lerp(CFG.stone_jitter, d))
+    low = generate("stepping_stones_low", level, CFG, rng)
+    assert low.params["stone_jitter"] == pytest.approx(lerp(CFG.stone_jitter, d) * CFG.low_randomness_scale)
+    beams = generate("balance_beams", level, CFG, rng)
+    narrow = beams.boxes[beams.boxes[:, 4] < CFG.tile_width - 1e-9]
+    np.testing.assert_allclose(narrow[:, 4], lerp(CFG.beam_width, d))
+    steps = generate("stepping_beams", level, CFG, rng)
+    sb = steps.boxes[steps.boxes[:, 4] < CFG.tile_width - 1e-9]
+    np.testing.assert_allclose(sb[:, 3], lerp(CFG.stepping_beam_length, d))
+    xs = np.unique(sb[:, 0].round(6))
+    np.testing.assert_allclose(np.diff(xs), lerp(CFG.stepping_beam_length, d) + lerp(CFG.stepping_beam_gap, d),
+                               atol=1e-5)
+    gaps = generate("gaps", level, CFG, rng)
+    xs = np.sort(np.concatenate([gaps.boxes[:, 0] - gaps.boxes[:, 3] / 2, gaps.boxes[:, 0] + gaps.boxes[:, 3] / 2]))
+    widths = xs[2::2] - xs[1:-1:2]
+    np.testing.assert_allclose(widths, lerp(CFG.gap_width, d))
+
+
+def test_hardest_levels_match_the_paper():
+    beams = generate("balance_beams", 9, CFG, np.random.default_rng(0))
+    assert beams.params["stone_width"] == pytest.approx(0.175) and beams.params["row_offset"] == 0.0
+    steps = generate("stepping_beams", 9, CFG, np.random.default_rng(0))
+    assert steps.params["beam_length"] == pytest.approx(0.15) and steps.params["gap"] == pytest.approx(0.275)
+    assert steps.params["row_spacing"] == 0.0
+    gaps = generate("gaps", 9, CFG, np.random.default_rng(0))
+    assert gaps.params["gap_width"] == pytest.approx(0.7)
+
+
+def test_sparsity_of_the_hardest_stones_without_randomisation_is_76_3_percent():
+    cfg = dataclasses.replace(CFG, stone_jitter=(0.0, 0.0), row_jitter=(0.0, 0.0))
+    t = generate("stepping_stones_high", 9, cfg, np.random.default_rng(0))
+    assert t.sparsity() == pytest.approx(1 - 0.2**2 / (0.45 * 0.375))
+    assert round(t.sparsity() * 100, 1) == 76.3
+
+
+@pytest.mark.parametrize("type_", TERRAIN_TYPES)
+def test_same_seed_same_tile(type_):
+    a = generate(type_, 6, CFG, np.random.default_rng(7))
+    b = generate(type_, 6, CFG, np.random.default_rng(7))
+    c = generate(type_, 6, CFG, np.random.default_rng(8))
+    np.testing.assert_array_equal(a.boxes, b.boxes)
+    np.testing.assert_array_equal(a.heights, b.heights)
+    if type_ != "flat":
+        assert not np.array_equal(a.boxes, c.boxes)
+
+
+def test_bad_terrain_input_names_the_allowed_values():
+    with pytest.raises(ConfigError, match="unknown terrain type 'lava'.*stepping_stones"):
+        generate("lava", 0, CFG, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="invalid terrain level 10.*0-9"):
+        generate("gaps", 10, CFG, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="stone_jitter"):
+        TerrainConfig(stone_jitter=(0.0, 0.6))
+    with pytest.raises(ConfigError, match="stone_size"):
+        TerrainConfig(stone_size=(3.5, 0.2))
+
+
+def _step_grid():
+    """A 1 m x 1 m grid at 1 cm: height 0.2 for x >= 0.5 m, 0 before."""
+    h = np.zeros((100, 100), dtype=np.float32)
+    h[:, 50:] = 0.2
+    return h
+
+
+def test_edge_mask_of_a_hand_made_step():
+    h = _step_grid()
+    edges = edge_cells(h, 0.01)
+    assert edges[:, 50].all() and edges.sum() == 100  # the upper cell of the step, nothing else
+    m = edge_masks(h, 0.01)
+    row = m[40]
+    # inner mask: cells within 2.5 cm of an edge cell centre (columns 48..52); outer ring: 2.5-5 cm (45..47, 53..55)
+    assert set(np.nonzero(row == 1)[0]) == set(range(48, 53))
+    assert set(np.nonzero(row == 2)[0]) == {45, 46, 47, 53, 54, 55}
+    assert (m[:, :44] == 0).all() and (m[:, 57:] == 0).all()
+    # flat ground and a gentle slope have no edges
+    assert not edge_cells(np.zeros((10, 10), np.float32), 0.01).any()
+    ramp = np.tile(np.arange(100, dtype=np.float32) * 0.005, (10, 1))  # slope 0.5
+    assert not edge_cells(ramp, 0.01).any()
+
+
+def test_heightmaps_on_a_hand_made_step():
+    h = torch.from_numpy(_step_grid())[None]
+    sampler = HeightSampler(h, torch.tensor([-1.0]), res=0.01, width=1.0)
+    tile = torch.zeros(1, dtype=torch.long)
+    base = torch.tensor([[0.3, 0.0, 0.5]])  # 0.2 m before the step, base 0.5 m above the lower ground
+    hb = sampler.body_map(tile, base, torch.zeros(1))
+    assert hb.shape == (1, *BODY_SHAPE)
+    xs = torch.linspace(-0.5, 1.1, 33)
+    world_x = 0.3 + xs
+    for i, x in enumerate(world_x.tolist()):
+        expected = -1.5 if x < 0 else (-0.5 if x < 0.5 - 1e-6 else (-0.3 if x < 1.0 else -1.5))
+        expected = max(expected, -1.5)
+        if abs(x - 0.5) > 0.006 and abs(x - 1.0) > 0.006 and abs(x) > 0.006:
+            assert torch.allclose(hb[0, i], torch.tensor(expected)), (x, hb[0, i, 0])
+    # turned by 90 degrees the body x axis runs along world +y, parallel to the step: the centre line
+    # (body y = 0, world x = 0.7) is on the upper side; body y = +0.4 maps to world x = 0.3, the lower side
+    hb90 = sampler.body_map(tile, torch.tensor([[0.7, -0.45, 0.5]]), torch.tensor([np.pi / 2]))
+    assert torch.allclose(hb90[0, 10:29, 8], torch.tensor(-0.3))
+    assert torch.allclose(hb90[0, 10:29, 16], torch.tensor(-0.5))
+    feet = torch.tensor([[[0.45, 0.0], [0.2, 0.0], [0.7, 0.0], [0.45, 0.3]]])
+    hf = sampler.foot_maps(tile, base, torch.zeros(1), feet)
+    assert hf.shape == (1, 4, 5, 5)
+    assert torch.allclose(hf[0, 1], torch.tensor(-0.5)) and torch.allclose(hf[0, 2], torch.tensor(-0.3))
+    # the foot 5 cm before the step sees the step in its front two rows
+    torch.testing.assert_close(hf[0, 0, :, 0], torch.tensor([-0.5, -0.5, -0.5, -0.3, -0.3]))
+
+
+def test_rasterize_takes_the_highest_box():
+    boxes = np.array([[0.5, 0.0, 0.1, 1.0, 1.0, -1.0], [0.25, 0.0, 0.3, 0.2, 0.2, -1.0]])
+    g = rasterize(boxes, 1.0, 1.0, 0.05, -1.0)
+    assert g.max() == pytest.approx(0.3) and g.min() == pytest.approx(0.1)
+
+
+class _FakePool:
+    types = TERRAIN_TYPES
+
+    def __init__(self):
+        self.cell = {t: {lv: [i * 10 + lv] for lv in range(10)} for i, t in enumerate(TERRAIN_TYPES)}
+
+
+def test_level_curriculum_promotes_and_demotes():
+    cfg = CurriculumConfig(max_init_level=4)
+    cur = TerrainCurriculum(cfg, _FakePool(), 4, "stepping_stones_low", -1, torch.Generator().manual_seed(0))
+    cur.level[:] = torch.tensor([3, 3, 3, 9])
+    ids = torch.arange(4)
+    track = torch.full((4,), 6.0)
+    distance = torch.tensor([3.5, 1.0, 2.0, 4.0])
+    commanded = torch.tensor([10.0, 10.0, 3.0, 10.0])
+    cur.update_levels(ids, distance, commanded, track)
+    # walked > half the track: up; < half the commanded distance: down; otherwise unchanged;
+    # promoted past level 9: a random level
+    assert cur.level[:3].tolist() == [4, 2, 3]
+    assert 0 <= cur.level[3] <= 9
+    tiles = cur.sample_tiles(ids)
+    assert tiles[:3].tolist() == [4, 2, 3]  # stepping_stones_low is type 0 in the fake pool
+    fixed = TerrainCurriculum(cfg, _FakePool(), 2, "gaps", 7, torch.Generator().manual_seed(0))
+    fixed.update_levels(torch.arange(2), torch.tensor([9.0, 0.0]), torch.tensor([0.0, 9.0]), torch.full((2,), 6.0))
+    assert fixed.level.tolist() == [7, 7]
+
+
+def test_progressive_curriculum():
+    cfg = CurriculumConfig(p_max=0.6, progress_start=100, progress_end=300, class_weights=(0.5, 0.25, 0.25))
+    assert p_prog(0, cfg) == 0.0 and p_prog(100, cfg) == 0.0
+    assert p_prog(200, cfg) == pytest.approx(0.3) and p_prog(1000, cfg) == pytest.approx(0.6)
+    n = 4000
+    cur = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(0))
+    ids = torch.arange(n)
+    t = {name: i for i, name in enumerate(TERRAIN_TYPES)}
+    cur.sample_types(ids)
+    sparse = cur.env_class == 0
+    assert sparse.sum() == n // 2 and (cur.env_class == 1).sum() == n // 4
+    assert torch.all(cur.type[sparse] == t["stepping_stones_low"])  # before T_start: lower-randomness stones
+    assert torch.all(cur.type[cur.env_class == 1] == t["gaps"]) and torch.all(cur.type[cur.env_class == 2] == t["flat"])
+    cur.set_iteration(1000)
+    cur.sample_types(ids)
+    moved = (cur.type[sparse] != t["stepping_stones_low"]).float().mean()
+    assert abs(moved - 0.6) < 0.04
+    adv = cur.type[sparse][cur.type[sparse] != t["stepping_stones_low"]]
+    assert set(adv.tolist()) == {t["stepping_stones_high"], t["balance_beams"], t["stepping_beams"]}

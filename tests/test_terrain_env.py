@@ -1,0 +1,143 @@
+"""The env on terrain tiles: spawning, tile swaps without recompiling, heightmaps, feet-edge and crossing eval."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from sparsewalk.env import LocomotionEnv
+
+
+@pytest.fixture
+def terrain_cfg(tiny_cfg):
+    e = tiny_cfg.env
+    return dataclasses.replace(tiny_cfg, preset="hmap_gt", env=dataclasses.replace(
+        e, terrain="stepping_stones", privileged_heightmaps=True, policy_heightmaps=True,
+        curriculum=dataclasses.replace(e.curriculum, variants=2, max_init_level=2)))
+
+
+def test_spawn_on_the_start_platform_facing_x(terrain_cfg):
+    env = LocomotionEnv(terrain_cfg, seed=0)
+    obs = env.reset()
+    assert obs["policy"].shape == (8, 450 + 661) and obs["critic"].shape == (8, 52 + 661)
+    s = env.state
+    pool = env.pool
+    assert len(pool) == 10 * 2
+    np.testing.assert_allclose(s.base_pos[:, 0].numpy(), pool.spawn[env.tile, 0].numpy(), atol=1e-6)
+    torch.testing.assert_close(s.base_quat, torch.tensor([[1.0, 0, 0, 0]]).expand(8, 4))
+    assert torch.all(s.base_pos[:, 0] < pool.sparse_start[env.tile])
+    # every env steps a copy of its tile's model: same geoms as the pool model
+    for i in range(8):
+        m, ref = env.backend.models[i], pool.models[int(env.tile[i])]
+        assert m is not ref and m.ngeom == ref.ngeom
+        np.testing.assert_array_equal(m.geom_pos, ref.geom_pos)
+    # the body heightmap at the spawn pose sees the platform under the robot
+    hb = env.heightmaps[:, : 33 * 17].view(8, 33, 17)
+    torch.testing.assert_close(hb[:, 10, 8], -s.base_pos[:, 2])
+    env.close()
+
+
+def test_tiles_change_at_reset_without_recompiling(terrain_cfg):
+    env = LocomotionEnv(terrain_cfg, seed=0)
+    env.reset()
+    models_before = list(env.pool.models)
+    env.curriculum.level[:] = 5
+    env._reset_envs(torch.arange(8))
+    assert torch.all(env.pool.level[env.tile] == 5)
+    assert env.pool.models == models_before  # no new models were compiled
+    for i in range(8):
+        np.testing.assert_array_equal(env.backend.models[i].geom_size, env.pool.models[int(env.tile[i])].geom_size)
+    env.close()
+
+
+def test_falling_into_a_pit_terminates(terrain_cfg):
+    env = LocomotionEnv(terrain_cfg, seed=0)
+    env.reset()
+    qpos = env.backend.qpos.clone()
+    qpos[0, 0] = float(env.pool.sparse_start[env.tile[0]]) + 0.1  # between the platform and the stones
+    qpos[0, 2] = -0.2
+    env.backend.set_state(torch.tensor([0]), qpos[:1], torch.zeros(1, 18))
+    r = env.step(torch.zeros(8, 12))
+    assert r.terminated[0] and not r.truncated[0]
+    env.close()
+
+
+def test_feet_edge_reward_is_gated_by_contact(terrain_cfg):
+    from sparsewalk.config import RewardConfig
+    from sparsewalk.env.rewards import feet_edge
+
+    env = LocomotionEnv(terrain_cfg, seed=0)
+    env.reset()
+    s = env.state
+    s.feet_edge = torch.tensor([[1.0, 0.5, 0.0, 0.0]] * 8)
+    s.foot_contact = torch.tensor([[True, False, True, True]] * 8)
+    torch.testing.assert_close(feet_edge(s, RewardConfig()), torch.full((8,), 1.0))
+    # a foot placed on a stone edge reads the inner weight from the tile's mask
+    pool = env.pool
+    t = int(env.tile[0])
+    layout = pool.layouts[t]
+    stone = layout.boxes[2]
+    edge_x = stone[0] - stone[3] / 2 + 0.005
+    idx, ok = env.sampler.cells(torch.tensor([t]), torch.tensor([[[edge_x, stone[1]]]]))
+    assert ok.all() and pool.masks.view(-1)[idx].item() == 1
+    env.close()
+
+
+def test_hmap_gt_trains_and_resumes_exactly(terrain_cfg, tmp_path):
+    from sparsewalk.train.trainer import Trainer
+
+    cfg = dataclasses.replace(terrain_cfg, train=dataclasses.replace(terrain_cfg.train, run_dir=str(tmp_path)))
+    a = Trainer(cfg, quiet=True)
+    a.train_iteration()
+    a.save()
+    a.train_iteration()
+    straight = {k: v.clone() for k, v in a.policy.state_dict().items()}
+    tiles = a.env.tile.clone()
+    a.env.close()
+    b = Trainer(cfg, resume=True, quiet=True)
+    b.train_iteration()
+    for k, v in b.policy.state_dict().items():
+        torch.testing.assert_close(v, straight[k], rtol=0, atol=0, msg=k)
+    torch.testing.assert_close(b.env.tile, tiles)
+    b.env.close()
+
+
+def test_warm_start_from_a_blind_policy(tiny_cfg, terrain_cfg, tmp_path):
+    from sparsewalk.train.trainer import Trainer
+
+    blind = Trainer(dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train,
+                                                                             run_dir=str(tmp_path / "b"))), quiet=True)
+    blind.save()
+    blind.env.close()
+    cfg = dataclasses.replace(terrain_cfg, train=dataclasses.replace(
+        terrain_cfg.train, run_dir=str(tmp_path / "h"), init_from=str(tmp_path / "b" / "policy.pt")))
+    warm = Trainer(cfg, quiet=True)
+    w_new = warm.policy.actor[0].weight
+    w_old = blind.policy.actor[0].weight
+    torch.testing.assert_close(w_new[:, :450], w_old)
+    assert torch.all(w_new[:, 450:] == 0)
+    warm.env.close()
+
+
+def test_crossing_eval_reports_the_paper_metrics(tiny_run_policy):
+    from sparsewalk.eval.crossing import evaluate_crossing
+    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+
+    policy, cfg, _ = load_policy(tiny_run_policy)
+    r = evaluate_crossing(deterministic_actor(policy), cfg, "gaps", 0, robots=6, tiles=2, progress=False)
+    assert r["robots"] == 6 and r["tiles"] <= 2
+    for k in ("success_rate", "traversal_rate", "mev"):
+        assert 0.0 <= r[k] <= 1.0
+    assert r["success_rate"] <= r["traversal_rate"] + 1e-9
+
+
+@pytest.fixture
+def tiny_run_policy(tiny_cfg, tmp_path):
+    from sparsewalk.train.trainer import Trainer
+
+    t = Trainer(dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path))),
+                quiet=True)
+    t.save()
+    t.env.close()
+    return str(tmp_path / "policy.pt")
