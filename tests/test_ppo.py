@@ -97,3 +97,26 @@ def test_learn_writes_checkpoints_and_logs(tiny_cfg, tmp_path):
         assert (run / f).is_file(), f
     assert len((run / "metrics.jsonl").read_text().splitlines()) == 2
     assert not [p for p in run.iterdir() if p.name.startswith(".")]  # no temporary files left behind
+
+
+def test_an_interrupted_run_saves_its_last_iteration(tiny_cfg, tmp_path):
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.trainer import Trainer
+
+    cfg = dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path),
+                                                                  max_iterations=5, save_interval=100))
+    t = Trainer(cfg, quiet=True)
+    real = t.train_iteration
+    calls = []
+
+    def flaky():
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real()
+
+    t.train_iteration = flaky
+    with pytest.raises(KeyboardInterrupt):
+        t.learn()
+    t.env.close()
+    assert ckpt.load(tmp_path / "checkpoint.pt")["iteration"] == 2

@@ -215,3 +215,30 @@ def test_progressive_curriculum():
     assert abs(moved - 0.6) < 0.04
     adv = cur.type[sparse][cur.type[sparse] != t["stepping_stones_low"]]
     assert set(adv.tolist()) == {t["stepping_stones_high"], t["balance_beams"], t["stepping_beams"]}
+
+
+def test_fused_heightmap_kernel_matches_the_torch_path():
+    from sparsewalk.sensors import heightmap as hm
+
+    if hm._numba is None:
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(0)
+    layouts = [generate(t, 5, CFG, rng) for t in ("stepping_stones_high", "balance_beams", "gaps")]
+    H = max(lt.heights.shape[0] for lt in layouts)
+    W = max(lt.heights.shape[1] for lt in layouts)
+    grids = np.stack([np.pad(lt.heights, ((0, H - lt.heights.shape[0]), (0, W - lt.heights.shape[1])),
+                             constant_values=-lt.pit_depth) for lt in layouts])
+    floor = torch.tensor([-lt.pit_depth for lt in layouts], dtype=torch.float32)
+    s = HeightSampler(torch.from_numpy(grids), floor, CFG.resolution, CFG.tile_width)
+    n = 64
+    tile = torch.from_numpy(rng.integers(0, 3, n))
+    base = torch.from_numpy(np.c_[rng.uniform(-0.5, 10, n), rng.uniform(-1.8, 1.8, n),
+                                  rng.uniform(0.1, 0.4, n)].astype(np.float32))
+    yaw = torch.from_numpy(rng.uniform(-3, 3, n).astype(np.float32))
+    feet = base[:, None, :2] + torch.from_numpy(rng.normal(size=(n, 4, 2)).astype(np.float32) * 0.2)
+    fused = s.maps(tile, base, yaw, feet)
+    ref = torch.cat([s.body_map(tile, base, yaw).reshape(n, -1), s.foot_maps(tile, base, yaw, feet).reshape(n, -1)], -1)
+    assert fused.shape == ref.shape == (n, 661)
+    # float32 (torch) and float64 (numba) rounding may put a point that sits exactly on a cell border into
+    # the neighbouring cell; everything else is identical
+    assert ((fused - ref).abs() > 1e-6).float().mean() < 1e-3

@@ -62,8 +62,7 @@ def bench_heightmaps(cfg: Config, repeats: int = 20, seed: int = 0) -> dict:
     times = []
     for _ in range(repeats + 2):
         t = time.perf_counter()
-        env.sampler.body_map(env.tile, s.base_pos, yaw)
-        env.sampler.foot_maps(env.tile, s.base_pos, yaw, s.foot_pos[..., :2])
+        env.sampler.maps(env.tile, s.base_pos, yaw, s.foot_pos[..., :2])
         times.append((time.perf_counter() - t) * 1e3)
     env.close()
     return {"ms_per_step": statistics.median(times[2:]), "points_per_env": 33 * 17 + 4 * 25}

@@ -195,9 +195,7 @@ class LocomotionEnv:
             feet_edge = torch.zeros(n, 4)
         rpy = roll_pitch_yaw(quat)
         if self.need_heightmaps:
-            hb = self.sampler.body_map(self.tile, qpos[:, :3], rpy[:, 2])
-            hf = self.sampler.foot_maps(self.tile, qpos[:, :3], rpy[:, 2], foot_pos[..., :2])
-            self.heightmaps = torch.cat([hb.reshape(n, -1), hf.reshape(n, -1)], -1)
+            self.heightmaps = self.sampler.maps(self.tile, qpos[:, :3], rpy[:, 2], foot_pos[..., :2])
         return RobotState(
             base_pos=qpos[:, :3],
             base_quat=quat,

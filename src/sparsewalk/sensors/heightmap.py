@@ -11,7 +11,13 @@ Height reference: every value is the terrain height minus the base height, h(p) 
 
 from __future__ import annotations
 
+import numpy as np
 import torch
+
+try:
+    from sparsewalk.sensors import _heightmap_numba as _numba
+except ImportError:  # numba is optional: the torch path gives the same values, slower
+    _numba = None
 
 BODY_X = (-0.5, 1.1)
 BODY_Y = (-0.4, 0.4)
@@ -53,6 +59,10 @@ class HeightSampler:
         self.res, self.width = res, width
         self.body = body_points()
         self.foot = foot_points()
+        self._grids_np = self.grids.numpy()
+        self._floor_np = self.floor.numpy().astype(np.float32)
+        self._body_np = self.body.numpy()
+        self._foot_np = self.foot.numpy()
 
     def cells(self, tile: torch.Tensor, xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Flat cell indices (N, K) into the grid stack for world points xy (N, K, 2), and an in-tile mask."""
@@ -67,6 +77,19 @@ class HeightSampler:
         idx, ok = self.cells(tile, xy)
         h = self.flat[idx]
         return torch.where(ok, h, self.floor[tile][:, None])
+
+    def maps(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor, feet_xy: torch.Tensor) -> torch.Tensor:
+        """(N, 561 + 100) [H^b flattened, H^f flattened] in one fused pass (numba when available)."""
+        if _numba is None:
+            n = tile.shape[0]
+            return torch.cat([self.body_map(tile, base_pos, yaw).reshape(n, -1),
+                              self.foot_maps(tile, base_pos, yaw, feet_xy).reshape(n, -1)], -1)
+        n = tile.shape[0]
+        out = np.empty((n, self.body.shape[0] + 4 * self.foot.shape[0]), dtype=np.float32)
+        _numba.sample_maps(self._grids_np, self._floor_np, tile.numpy(), _f32(base_pos), _f32(yaw), _f32(feet_xy),
+                           self._body_np, self._foot_np, self.res, self.width / 2, HEIGHT_CLIP[0], HEIGHT_CLIP[1],
+                           out)
+        return torch.from_numpy(out)
 
     def body_map(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
         """(N, 33, 17) H^b."""
@@ -85,6 +108,10 @@ class HeightSampler:
         xy = torch.stack([px, py], -1).view(n, -1, 2)
         h = self.heights(tile, xy) - base_pos[:, 2:3]
         return h.clamp(*HEIGHT_CLIP).view(n, 4, *FOOT_SHAPE)
+
+
+def _f32(t: torch.Tensor) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().numpy(), dtype=np.float32)
 
 
 def _yaw_transform(points: torch.Tensor, origin: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -53,6 +55,10 @@ def warm_start(policy: ActorCritic, source: dict[str, torch.Tensor]) -> list[str
             copied.append(name)
     policy.load_state_dict(own)
     return copied
+
+
+def _raise_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
 
 
 def set_threads(n: int) -> None:
@@ -186,6 +192,9 @@ class Trainer:
         todo = cfg.train.max_iterations - self.iteration
         bar = tqdm(total=cfg.train.max_iterations, initial=self.iteration, unit="it", dynamic_ncols=True,
                    disable=self.quiet, desc=cfg.preset)
+        # SIGTERM (kill, a scheduler's stop) ends the run like Ctrl-C: with a checkpoint of the last iteration.
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main else None
         try:
             for _ in range(max(todo, 0)):
                 stats = self.train_iteration()
@@ -208,7 +217,14 @@ class Trainer:
                 if self.iteration % cfg.train.save_interval == 0:
                     self.save()
             self.save()
+        except KeyboardInterrupt:
+            self.save()
+            bar.write(f"interrupted: saved iteration {self.iteration} to {self.run_dir / CHECKPOINT}; "
+                      "continue with --resume")
+            raise
         finally:
+            if main:
+                signal.signal(signal.SIGTERM, previous)
             bar.close()
             log.close()
             self.writer.close()
