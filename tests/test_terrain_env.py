@@ -141,3 +141,23 @@ def tiny_run_policy(tiny_cfg, tmp_path):
     t.save()
     t.env.close()
     return str(tmp_path / "policy.pt")
+
+
+def test_play_on_a_tile_and_flat_eval_refusal(terrain_cfg, tmp_path, capsys):
+    import imageio.v3 as iio
+
+    from sparsewalk.cli import main
+    from sparsewalk.train.trainer import Trainer
+
+    t = Trainer(dataclasses.replace(terrain_cfg, train=dataclasses.replace(terrain_cfg.train, run_dir=str(tmp_path))),
+                quiet=True)
+    t.save()
+    t.env.close()
+    ck = str(tmp_path / "policy.pt")
+    out = tmp_path / "tile.gif"
+    assert main(["play", "--checkpoint", ck, "--out", str(out), "--seconds", "0.4", "--width", "64", "--height",
+                 "48", "--fps", "10", "--terrain", "gaps", "--level", "2"]) == 0
+    assert iio.imread(out, index=None).shape[0] == 4
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", ck, "--episodes", "2", "--quiet"]) == 2
+    assert "--terrain TYPE --level L" in capsys.readouterr().err

@@ -104,6 +104,11 @@ class PlayCommand:
     """Frame height [px]."""
     seed: int = 0
     """Seed of the env."""
+    terrain: str | None = None
+    """Walk one tile of this type (e.g. stepping_stones) instead of the checkpoint's terrain; the command
+    stays forward for the whole clip."""
+    level: int = 0
+    """Level of that tile, 0-9."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -237,7 +242,7 @@ def _play(argv: list[str]) -> int:
     from sparsewalk.eval.play import play
 
     path = play(cmd.checkpoint, cmd.out, seconds=cmd.seconds, vx=cmd.vx, yaw=cmd.yaw, fps=cmd.fps,
-                width=cmd.width, height=cmd.height, seed=cmd.seed)
+                width=cmd.width, height=cmd.height, seed=cmd.seed, terrain=cmd.terrain, level=cmd.level)
     print(f"wrote {path}")
     return 0
 

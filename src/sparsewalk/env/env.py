@@ -161,11 +161,6 @@ class LocomotionEnv:
         if self.curriculum is not None:
             self.curriculum.set_iteration(iteration)
 
-    def distance_walked(self, s: RobotState | None = None) -> torch.Tensor:
-        """(N,) progress along the track (+x) from the spawn point [m]."""
-        s = s or self.state
-        return s.base_pos[:, 0] - self.spawn_xy[:, 0]
-
     # -- internals --------------------------------------------------------------------------------
     def _update_curriculum(self, ids: torch.Tensor, s: RobotState) -> None:
         pool = self.pool

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from sparsewalk.config import Config
+from sparsewalk.config import Config, ConfigError
 from sparsewalk.env import LocomotionEnv
 
 
@@ -64,11 +64,18 @@ class LocomotionReport:
 
 def eval_config(cfg: Config, episodes: int, randomize: bool, noise: bool) -> Config:
     env = cfg.env
+    if env.policy_heightmaps:
+        raise ConfigError(
+            f"preset {cfg.preset!r} sees terrain heightmaps; a 20 s flat-ground episode would run off a tile. "
+            "Evaluate it with the crossing eval instead: --terrain TYPE --level L"
+        )
     return dataclasses.replace(
         cfg,
         env=dataclasses.replace(
             env,
             num_envs=episodes,
+            terrain="flat",
+            privileged_heightmaps=False,
             obs=dataclasses.replace(env.obs, noise=noise),
             randomization=dataclasses.replace(env.randomization, enabled=randomize),
         ),

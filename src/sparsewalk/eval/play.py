@@ -12,7 +12,7 @@ from sparsewalk.eval.render import Recorder, select_gl_backend
 
 
 def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, yaw: float = 0.8, fps: int = 25,
-         width: int = 640, height: int = 360, seed: int = 0) -> Path:
+         width: int = 640, height: int = 360, seed: int = 0, terrain: str | None = None, level: int = 0) -> Path:
     select_gl_backend()
     import imageio
 
@@ -20,6 +20,10 @@ def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, y
 
     policy, cfg, _ = load_policy(checkpoint)
     ec = cfg.env
+    if terrain is not None:  # one tile of this type and level; the command stays forward
+        ec = dataclasses.replace(ec, terrain=terrain, level=level,
+                                 curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False))
+        yaw = 0.0
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(
         ec, num_envs=1, randomization=dataclasses.replace(ec.randomization, enabled=False),
         commands=dataclasses.replace(ec.commands, resample_s=1e9),
@@ -32,7 +36,8 @@ def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, y
     every = max(1, int(round(1.0 / (fps * env.dt))))
     frames = []
     for t in range(steps):
-        env.commands[:] = torch.tensor([vx, 0.0, 0.0]) if t < steps // 2 else torch.tensor([0.0, 0.0, yaw])
+        turning = t >= steps // 2 and yaw != 0.0
+        env.commands[:] = torch.tensor([0.0, 0.0, yaw]) if turning else torch.tensor([vx, 0.0, 0.0])
         obs = env.step(act(obs["policy"])).obs
         if t % every == 0:
             frames.append(rec.frame(env.backend.qpos[0].numpy(), env.backend.qvel[0].numpy()))
