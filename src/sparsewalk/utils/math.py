@@ -12,13 +12,6 @@ def quat_rotate_inverse(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v - w * t + torch.cross(u, t, dim=-1)
 
 
-def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate body vectors v (N, 3) by unit quaternions q (N, 4) into the world frame."""
-    w, u = q[:, :1], q[:, 1:]
-    t = 2.0 * torch.cross(u, v, dim=-1)
-    return v + w * t + torch.cross(u, t, dim=-1)
-
-
 def roll_pitch_yaw(q: torch.Tensor) -> torch.Tensor:
     """(N, 3) ZYX Euler angles of unit quaternions q (N, 4)."""
     w, x, y, z = q.unbind(-1)
