@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import torch
 
-from sparsewalk.config import Config
+from sparsewalk.config import Config, ConfigError
 from sparsewalk.env import observations as obs_mod
 from sparsewalk.env.commands import sample_commands
 from sparsewalk.env.rewards import compute_rewards, reward_table
@@ -79,7 +79,8 @@ class LocomotionEnv:
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
                                          ec.terrain_cfg.tile_width)
         elif self.need_heightmaps:
-            raise ValueError("heightmaps need a terrain: set --env.terrain to 'mixed' or a tile type")
+            raise ConfigError("heightmaps need a terrain: --env.terrain flat has none; allowed 'mixed' or a "
+                              "tile type, or turn off --env.policy-heightmaps/--env.privileged-heightmaps")
         self.heightmaps: torch.Tensor | None = None
         self.backend = make_backend(cfg.sim, n, self.pool.models[0] if self.pool is not None else None)
 
@@ -222,8 +223,9 @@ class LocomotionEnv:
             fall |= s.torso_contact
         return fall | (s.base_pos[:, 2] < tc.min_base_height)
 
-    def _critic_obs(self, s: RobotState) -> torch.Tensor:
-        o = obs_mod.proprio(s, self.obs_scales, self.cfg.env.obs.clip)
+    def _critic_obs(self, s: RobotState, clean: torch.Tensor | None = None) -> torch.Tensor:
+        """[o_t, s_t] for the critic; ``clean`` is o_t when the caller has already computed it."""
+        o = obs_mod.proprio(s, self.obs_scales, self.cfg.env.obs.clip) if clean is None else clean
         parts = [o, obs_mod.privileged(s, self.cfg.env.obs)]
         if self.cfg.env.privileged_heightmaps:
             parts.append(self.heightmaps)
@@ -236,13 +238,10 @@ class LocomotionEnv:
         self.history = torch.cat([self.history[:, 1:], noisy[:, None]], dim=1)
         if len(reset_ids):
             self.history[reset_ids] = noisy[reset_ids, None].expand(-1, self.history_len, -1)
-        critic = [clean, obs_mod.privileged(s, self.cfg.env.obs)]
         policy = [self.history.reshape(self.num_envs, -1)]
-        if self.cfg.env.privileged_heightmaps:
-            critic.append(self.heightmaps)
         if self.cfg.env.policy_heightmaps:
             policy.append(self.heightmaps)
-        return {"policy": torch.cat(policy, -1), "critic": torch.cat(critic, -1)}
+        return {"policy": torch.cat(policy, -1), "critic": self._critic_obs(s, clean)}
 
     def _reset_envs(self, ids: torch.Tensor) -> None:
         k = len(ids)

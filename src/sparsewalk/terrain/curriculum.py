@@ -49,13 +49,11 @@ class TerrainCurriculum:
         # cell lookup: (types, levels, variants) -> pool index
         V = max(len(ids) for per_level in pool.cell.values() for ids in per_level.values())
         self.variants = V
-        levels = sorted(next(iter(pool.cell.values())).keys())
         table = torch.full((len(pool.types), NUM_LEVELS, V), -1, dtype=torch.long)
         for name, per_level in pool.cell.items():
             for lv, ids in per_level.items():
                 table[t[name], lv, : len(ids)] = torch.tensor(ids)
         self.table = table
-        self.levels_available = levels
 
     def set_iteration(self, iteration: int) -> None:
         self.iteration = iteration
