@@ -23,3 +23,17 @@ def tiny_cfg():
                                 critic_hidden=(32, 32)),
         train=dataclasses.replace(cfg.train, max_iterations=2, save_interval=1),
     )
+
+
+@pytest.fixture
+def tiny_run_policy(tiny_cfg, tmp_path):
+    """policy.pt of an untrained tiny flat_blind run."""
+    import dataclasses
+
+    from sparsewalk.train.trainer import Trainer
+
+    t = Trainer(dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path))),
+                quiet=True)
+    t.save()
+    t.env.close()
+    return str(tmp_path / "policy.pt")

@@ -63,6 +63,20 @@ def test_falling_into_a_pit_terminates(terrain_cfg):
     env.close()
 
 
+def test_reaching_the_goal_platform_ends_the_episode_as_a_truncation(terrain_cfg):
+    env = LocomotionEnv(terrain_cfg, seed=0)
+    env.reset()
+    qpos = env.backend.qpos.clone()
+    goal = env.pool.sparse_end[env.tile] + terrain_cfg.env.termination.goal_margin
+    qpos[0, 0] = float(goal[0]) + 0.05  # standing on the goal platform, past the margin
+    qpos[1, 0] = float(goal[1]) - 0.3  # on the goal platform, before the margin
+    env.backend.set_state(torch.tensor([0, 1]), qpos[:2], torch.zeros(2, 18))
+    r = env.step(torch.zeros(8, 12))
+    assert r.truncated[0] and not r.terminated[0]
+    assert not r.truncated[1] and not r.terminated[1]
+    env.close()
+
+
 def test_feet_edge_reward_is_gated_by_contact(terrain_cfg):
     from sparsewalk.config import RewardConfig
     from sparsewalk.env.rewards import feet_edge
@@ -130,17 +144,6 @@ def test_crossing_eval_reports_the_paper_metrics(tiny_run_policy):
     for k in ("success_rate", "traversal_rate", "mev"):
         assert 0.0 <= r[k] <= 1.0
     assert r["success_rate"] <= r["traversal_rate"] + 1e-9
-
-
-@pytest.fixture
-def tiny_run_policy(tiny_cfg, tmp_path):
-    from sparsewalk.train.trainer import Trainer
-
-    t = Trainer(dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path))),
-                quiet=True)
-    t.save()
-    t.env.close()
-    return str(tmp_path / "policy.pt")
 
 
 def test_play_on_a_tile_and_flat_eval_refusal(terrain_cfg, tmp_path, capsys):

@@ -70,3 +70,48 @@ def bench_heightmaps(cfg: Config, repeats: int = 20, seed: int = 0) -> dict:
 
 def with_num_envs(cfg: Config, num_envs: int) -> Config:
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=num_envs))
+
+
+def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, seed: int = 0) -> dict:
+    """Ray-cast depth for ``num_envs`` robots on random tiles of every type (the env's pool):
+    median ms per image, with and without the robot's own geoms, and the share of pixels within 1 cm of
+    ``mujoco.Renderer`` depth on ``check`` of them (noise off, clipped to [near, far])."""
+    import numpy as np
+
+    from sparsewalk.config import TERRAIN_TYPES
+    from sparsewalk.sensors.depth import DepthCamera, RendererDepth, sample_poses
+    from sparsewalk.terrain.world import TerrainPool
+
+    dc = dataclasses.replace(cfg.env.depth, noise=False)
+    pool = TerrainPool(TERRAIN_TYPES, cfg.env.terrain_cfg, cfg.sim, 1, seed)
+    cam = DepthCamera(dc, pool.layouts, pool.models[0])
+    rng = np.random.default_rng(seed)
+    tiles = rng.integers(0, len(pool), num_envs)
+    joints = (np.asarray(lite3.JOINT_LOWER), np.asarray(lite3.JOINT_UPPER))
+    qpos = sample_poses(pool.layouts, tiles, rng, pool.models[0].nq, joints)
+    cam.render(tiles[:4], qpos[:4])  # compile / load the kernels
+    legs, no_legs = [], []
+    bare = DepthCamera(dc, pool.layouts, pool.models[0])
+    bare.geom_ids, bare.gtypes = bare.geom_ids[:0], bare.gtypes[:0]
+    bare.gsize, bare.gradius = bare.gsize[:0], bare.gradius[:0]
+    for _ in range(repeats):
+        t = time.perf_counter()
+        cam.render(tiles, qpos)
+        legs.append((time.perf_counter() - t) * 1e3 / num_envs)
+        t = time.perf_counter()
+        bare.render(tiles, qpos)
+        no_legs.append((time.perf_counter() - t) * 1e3 / num_envs)
+    oracle = RendererDepth(dc)
+    k = min(check, num_envs)
+    mine = np.clip(cam.render(tiles[:k], qpos[:k]), dc.near, dc.far)
+    ref = [oracle.render(pool.models[t], q) for t, q in zip(tiles[:k], qpos[:k])]  # first pass sets up contexts
+    t = time.perf_counter()
+    ref = np.clip(np.stack([oracle.render(pool.models[t], q) for t, q in zip(tiles[:k], qpos[:k])]), dc.near, dc.far)
+    renderer_ms = (time.perf_counter() - t) * 1e3 / max(k, 1)
+    oracle.close()
+    period = round(1.0 / (dc.rate_hz * cfg.sim.control_dt))
+    ms = statistics.median(legs)
+    return {"ms_per_image": ms, "ms_per_image_no_robot": statistics.median(no_legs), "runs": legs,
+            "runs_no_robot": no_legs, "frame_period_steps": period, "ms_per_env_step": ms / period,
+            "ms_per_control_step": ms * num_envs / period, "agree_1cm": float((np.abs(mine - ref) <= 0.01).mean()),
+            "checked_images": k, "pixels": dc.height * dc.width, "renderer_ms_per_image": renderer_ms}

@@ -24,7 +24,7 @@ commands:
   train   train a policy (PPO, asymmetric actor-critic); resumable
   eval    score a checkpoint; last line: vx_err=... yaw_err=... fall_rate=...
   play    roll a checkpoint out and write a video (MP4 or GIF), rendered offscreen
-  bench   throughput benchmarks; `bench env` last line: env_steps_per_s=... physics_steps_per_s=... ratio=...
+  bench   throughput benchmarks (env, heightmap, depth); `bench env` last line: env_steps_per_s=... ratio=...
   terrain write a picture of one tile (top view, edge masks, body heightmap); last line: sparsity=...
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
@@ -109,6 +109,13 @@ class PlayCommand:
     stays forward for the whole clip."""
     level: int = 0
     """Level of that tile, 0-9."""
+    show: Literal["video", "depth"] = "video"
+    """'video': a clip of the robot; 'depth': a PNG strip of consecutive depth frames, each beside the
+    ground-truth body heightmap and the robot's pose on the tile (needs a tile: --terrain or the checkpoint's)."""
+    frames: int = 8
+    """--show depth: consecutive depth frames in the strip."""
+    start_s: float = 1.0
+    """--show depth: first frame at this time [s]."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -156,6 +163,21 @@ class BenchHeightmapCommand:
     """Timed runs; the median is reported."""
     threads: int = 0
     """torch threads; 0 uses every core."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchDepthCommand:
+    """Time the ray-cast depth camera on random poses over every tile type and check it against MuJoCo's
+    renderer. Last line: ms_per_image=<x> agree_1cm=<fraction>."""
+
+    num_envs: int = 1024
+    """Images per timed run (one per env)."""
+    repeats: int = 5
+    """Timed runs; medians are reported."""
+    check: int = 60
+    """Images compared with mujoco.Renderer depth."""
+    threads: int = 0
+    """Ray-casting (numba) and torch threads; 0 uses every core."""
 
 
 def _preset_from_argv(argv: list[str]) -> str:
@@ -237,6 +259,17 @@ def _play(argv: list[str]) -> int:
     cmd = tyro.cli(PlayCommand, args=argv, prog="sparsewalk play")
     if cmd.seconds <= 0 or cmd.fps <= 0 or cmd.width <= 0 or cmd.height <= 0:
         raise ConfigError("invalid play option: --seconds, --fps, --width and --height must be > 0")
+    if cmd.show == "depth":
+        if Path(cmd.out).suffix.lower() != ".png":
+            raise ConfigError(f"invalid value --out={cmd.out!r} with --show depth: allowed a path ending in .png")
+        if cmd.frames <= 0 or cmd.start_s < 0:
+            raise ConfigError("invalid play option: --frames must be >= 1 and --start-s >= 0")
+        from sparsewalk.eval.play import depth_strip
+
+        path = depth_strip(cmd.checkpoint, cmd.out, terrain=cmd.terrain, level=cmd.level, vx=cmd.vx,
+                           frames=cmd.frames, start_s=cmd.start_s, seed=cmd.seed)
+        print(f"wrote {path}")
+        return 0
     if Path(cmd.out).suffix.lower() not in (".mp4", ".gif"):
         raise ConfigError(f"invalid value --out={cmd.out!r}: allowed a path ending in .mp4 or .gif")
     from sparsewalk.eval.play import play
@@ -269,15 +302,18 @@ def _terrain(argv: list[str]) -> int:
 
 def _bench(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: sparsewalk bench {env,heightmap} [OPTIONS]\n\n  env        env vs bare-physics throughput"
-              "\n  heightmap  ground-truth heightmap cost per control step\n\n"
+        print("usage: sparsewalk bench {env,heightmap,depth} [OPTIONS]\n\n  env        env vs bare-physics throughput"
+              "\n  heightmap  ground-truth heightmap cost per control step"
+              "\n  depth      ray-cast depth cost and agreement with MuJoCo's renderer\n\n"
               "`sparsewalk bench NAME --help` documents its options.")
         return 0 if argv else 2
     what, rest = argv[0], argv[1:]
     if what == "heightmap":
         return _bench_heightmap(rest)
+    if what == "depth":
+        return _bench_depth(rest)
     if what != "env":
-        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env', 'heightmap']")
+        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env', 'heightmap', 'depth']")
     cmd = tyro.cli(BenchEnvCommand, args=rest, prog="sparsewalk bench env")
     import os
 
@@ -319,6 +355,36 @@ def _bench_heightmap(argv: list[str]) -> int:
     r = bench_heightmaps(cfg, repeats=cmd.repeats)
     print(f"num_envs {cmd.num_envs}; {r['points_per_env']} points per env; median of {cmd.repeats}")
     print(f"heightmap_ms_per_step={r['ms_per_step']:.2f}")
+    return 0
+
+
+def _bench_depth(argv: list[str]) -> int:
+    cmd = tyro.cli(BenchDepthCommand, args=argv, prog="sparsewalk bench depth")
+    if cmd.num_envs <= 0 or cmd.repeats <= 0 or cmd.check < 0:
+        raise ConfigError("invalid bench option: --num-envs and --repeats must be >= 1, --check >= 0")
+    import os
+
+    from sparsewalk.bench import bench_depth
+    from sparsewalk.train.trainer import set_threads
+
+    set_threads(cmd.threads)
+    if cmd.threads:
+        import numba
+
+        numba.set_num_threads(cmd.threads)
+    cfg = get_preset("hmap_gt")
+    r = bench_depth(cfg, cmd.num_envs, repeats=cmd.repeats, check=cmd.check)
+    dc = cfg.env.depth
+    print(f"machine: {os.cpu_count()} cores; {dc.height}x{dc.width} px, {dc.hfov_deg:g}x{dc.vfov_deg:g} deg; "
+          f"{cmd.num_envs} images per run, random poses and joints on every tile type; median of {cmd.repeats}")
+    print("ms per image (runs): " + " ".join(f"{x:.3f}" for x in r["runs"]))
+    print(f"without the robot's own geoms: {r['ms_per_image_no_robot']:.3f} ms per image")
+    print(f"at {dc.rate_hz:g} Hz (a frame every {r['frame_period_steps']} control steps): "
+          f"{r['ms_per_env_step']:.3f} ms per env control step, {r['ms_per_control_step']:.1f} ms per control step "
+          f"of {cmd.num_envs} envs")
+    print(f"agreement with mujoco.Renderer: {r['checked_images']} images, {r['pixels']} px each; the renderer "
+          f"({os.environ.get('MUJOCO_GL')}) takes {r['renderer_ms_per_image']:.3f} ms per image, one at a time")
+    print(f"ms_per_image={r['ms_per_image']:.3f} agree_1cm={r['agree_1cm']:.4f}")
     return 0
 
 

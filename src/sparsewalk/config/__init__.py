@@ -3,6 +3,7 @@
 from sparsewalk.config.schema import (
     CommandConfig,
     CurriculumConfig,
+    DepthConfig,
     Config,
     ConfigError,
     EnvConfig,
@@ -22,6 +23,7 @@ from sparsewalk.config.presets import PRESETS, get_preset
 __all__ = [
     "CommandConfig",
     "CurriculumConfig",
+    "DepthConfig",
     "Config",
     "ConfigError",
     "EnvConfig",

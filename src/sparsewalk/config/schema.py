@@ -313,9 +313,13 @@ class TerminationConfig:
     """Terminate when the torso touches anything."""
     min_base_height: float = -0.1
     """Terminate when the base drops below this height [m] (platform tops are at 0: fell into a pit)."""
+    goal_margin: float = 0.75
+    """On a tile, the episode ends as a truncation (it bootstraps) once the base is this far past the sparse
+    part [m], on the goal platform: without it, robots that cross would walk off the tile's end and fall."""
 
     def __post_init__(self) -> None:
         _positive(self, "episode_s", "max_roll", "max_pitch")
+        _non_negative(self, "goal_margin")
         _check(self.max_roll <= math.pi and self.max_pitch <= math.pi, "TerminationConfig.max_roll/max_pitch",
                (self.max_roll, self.max_pitch), "0 < limit <= pi")
 
@@ -359,6 +363,90 @@ class RandomizationConfig:
         _non_negative(self, "push_interval_s", "push_vel")
 
 
+# Torso box of the Lite3 MJCF (half sizes, body frame): a camera mount must lie outside it.
+_TORSO_HALF = (0.235, 0.092, 0.055)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DepthConfig:
+    """Egocentric depth camera: the head-mounted RealSense D435i of the paper's Lite3, ray cast at 10 Hz.
+
+    Preprocessing (the deploy runner applies the same steps to real frames): metric z-depth [m], invalid
+    pixels (0) set to ``far``, clipped to [near, far], then normalised to ``(d - near) / (far - near) - 0.5``
+    in [-0.5, 0.5].
+    """
+
+    enabled: bool = False
+    """Render depth frames and add the 'depth' group (N, frames, H, W) to the observations."""
+    height: int = 58
+    """Image height [px]."""
+    width: int = 87
+    """Image width [px]."""
+    hfov_deg: float = 87.0
+    """Horizontal field of view [deg] (D435i depth: 87)."""
+    vfov_deg: float = 58.0
+    """Vertical field of view [deg] (D435i depth: 58)."""
+    mount_pos: tuple[float, float, float] = (0.27, 0.0, 0.02)
+    """Camera position in the torso frame [m]: on the front face of the Lite3 head, 2 cm above the torso centre."""
+    mount_pitch_deg: float = 28.65
+    """Downward pitch of the optical axis from the torso's x axis [deg] (0.5 rad)."""
+    near: float = 0.2
+    """Closest depth kept [m]; nearer values are clipped to it."""
+    far: float = 2.0
+    """Farthest depth kept [m]; farther values and invalid pixels become it."""
+    rate_hz: float = 10.0
+    """Frame rate [Hz]; must divide the control rate (50 Hz: a frame every 5 control steps)."""
+    frames: int = 2
+    """Latest frames given to the policy (H2)."""
+    latency_s: tuple[float, float] = (0.02, 0.06)
+    """Range of the per-episode delay from capture to delivery [s], rounded to control steps, below one frame period."""
+    noise: bool = True
+    """Master switch of every noise below (and of the latency randomisation: without noise the delay is the low end)."""
+    noise_std_base: float = 0.002
+    """Gaussian depth noise: std = base + per_m2 * d^2 [m]."""
+    noise_std_per_m2: float = 0.004
+    """Distance-squared growth of the Gaussian noise std [1/m] (D435i: about 2 % at 2 m)."""
+    dropout_prob: float = 0.01
+    """Probability that a pixel is missing (invalid)."""
+    holes_per_frame: float = 1.0
+    """Mean number (Poisson) of missing elliptical holes per frame."""
+    hole_radius_px: tuple[float, float] = (2.0, 6.0)
+    """Range of the hole radii [px]."""
+    edge_threshold: float = 0.05
+    """A pixel lies on a depth discontinuity when a 4-neighbour differs by more than this [m]."""
+    edge_noise_prob: float = 0.3
+    """Probability that a discontinuity pixel is missing or takes its far neighbour's depth (flying pixels)."""
+    pos_jitter: float = 0.01
+    """Per-episode uniform jitter of the camera position, each axis [m]."""
+    pitch_jitter_deg: float = 1.0
+    """Per-episode uniform jitter of the camera pitch [deg]."""
+
+    def __post_init__(self) -> None:
+        _check(isinstance(self.height, int) and 8 <= self.height <= 480, "DepthConfig.height", self.height,
+               "an integer 8-480 px")
+        _check(isinstance(self.width, int) and 8 <= self.width <= 848, "DepthConfig.width", self.width,
+               "an integer 8-848 px")
+        for name in ("hfov_deg", "vfov_deg"):
+            v = getattr(self, name)
+            _check(10.0 <= v <= 150.0, f"DepthConfig.{name}", v, "10-150 degrees")
+        _check(-90.0 <= self.mount_pitch_deg <= 90.0, "DepthConfig.mount_pitch_deg", self.mount_pitch_deg,
+               "-90 to 90 degrees")
+        inside = all(abs(c) < h for c, h in zip(self.mount_pos, _TORSO_HALF))
+        _check(not inside, "DepthConfig.mount_pos", self.mount_pos,
+               f"a point outside the torso box |x| < {_TORSO_HALF[0]}, |y| < {_TORSO_HALF[1]}, "
+               f"|z| < {_TORSO_HALF[2]} m (body frame), e.g. the head (0.27, 0, 0.02)")
+        _check(0.0 < self.near < self.far <= 20.0, "DepthConfig.near/far", (self.near, self.far),
+               "0 < near < far <= 20 m")
+        _positive(self, "rate_hz", "frames")
+        _range(self, "latency_s", 0.0, 1.0)
+        _range(self, "hole_radius_px", 0.0, 100.0)
+        _non_negative(self, "noise_std_base", "noise_std_per_m2", "holes_per_frame", "edge_threshold",
+                      "pos_jitter", "pitch_jitter_deg")
+        for name in ("dropout_prob", "edge_noise_prob"):
+            v = getattr(self, name)
+            _check(0.0 <= v <= 1.0, f"DepthConfig.{name}", v, "a probability in [0, 1]")
+
+
 @dataclass(frozen=True, kw_only=True)
 class EnvConfig:
     """The batched locomotion environment."""
@@ -384,6 +472,7 @@ class EnvConfig:
     randomization: RandomizationConfig = field(default_factory=RandomizationConfig)
     terrain_cfg: TerrainConfig = field(default_factory=TerrainConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    depth: DepthConfig = field(default_factory=DepthConfig)
 
     def __post_init__(self) -> None:
         _check(isinstance(self.num_envs, int) and self.num_envs > 0, "EnvConfig.num_envs", self.num_envs,
@@ -485,6 +574,14 @@ class Config:
         steps = self.env.num_envs * self.ppo.num_steps
         _check(steps >= self.ppo.minibatches, "PPOConfig.minibatches", self.ppo.minibatches,
                f"<= num_envs * num_steps = {steps}")
+        dc, control_hz = self.env.depth, 1.0 / self.sim.control_dt
+        period = control_hz / dc.rate_hz
+        _check(abs(period - round(period)) < 1e-6 and round(period) >= 1, "DepthConfig.rate_hz", dc.rate_hz,
+               f"a divisor of the {control_hz:g} Hz control rate (e.g. 10 Hz: a frame every 5 control steps)")
+        _check(dc.latency_s[1] < 1.0 / dc.rate_hz, "DepthConfig.latency_s", dc.latency_s,
+               f"a range below one frame period ({1.0 / dc.rate_hz:g} s)")
+        _check(not (dc.enabled and self.env.terrain == "flat"), "EnvConfig.depth.enabled", dc.enabled,
+               "True only with a terrain ('mixed' or a tile type): the depth camera ray casts the tiles")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -22,12 +22,13 @@ class StepResult:
     """What :meth:`LocomotionEnv.step` returns. All tensors are (N, ...)."""
 
     obs: dict[str, torch.Tensor]
-    """'policy': (N, H1*45) noisy o_t history, oldest first; 'critic': (N, 45 + 7) clean [o_t, s_t]."""
+    """'policy': (N, H1*45) noisy o_t history, oldest first (+ H^b, H^f with policy heightmaps); 'critic':
+    (N, 45 + 7 [+ 661]) clean [o_t, s_t]; 'depth' (with the camera on): (N, H2, H, W) frames, oldest first."""
     reward: torch.Tensor
     terminated: torch.Tensor
     """Fall (torso contact, roll or pitch limit): no bootstrap."""
     truncated: torch.Tensor
-    """Timeout: bootstrap from ``final_critic_obs``."""
+    """Timeout, or the goal platform reached on a tile: bootstrap from ``final_critic_obs``."""
     final_critic_obs: torch.Tensor
     """Critic observation of the state reached by this step, before any reset."""
     episode: dict[str, torch.Tensor]
@@ -83,6 +84,12 @@ class LocomotionEnv:
                               "tile type, or turn off --env.policy-heightmaps/--env.privileged-heightmaps")
         self.heightmaps: torch.Tensor | None = None
         self.backend = make_backend(cfg.sim, n, self.pool.models[0] if self.pool is not None else None)
+        self.depth = None
+        if ec.depth.enabled:
+            from sparsewalk.sensors.depth import DepthCamera, DepthStream
+
+            camera = DepthCamera(ec.depth, self.pool.layouts, self.pool.models[0])
+            self.depth = DepthStream(ec.depth, camera, n, self.dt, self.gen)
 
         self.actions = torch.zeros(n, 12)
         self.last_actions = torch.zeros(n, 12)
@@ -102,6 +109,8 @@ class LocomotionEnv:
         self._reset_envs(ids)
         self.state = self._read_state()
         self.state.foot_contact.zero_()
+        if self.depth is not None:
+            self.depth.reset(ids, self.tile, self.backend.qpos)
         return self._observe(ids)
 
     def step(self, actions: torch.Tensor) -> StepResult:
@@ -118,6 +127,9 @@ class LocomotionEnv:
         reward, terms = compute_rewards(s, ec.rewards, self.rewards, self.dt)
         terminated = self._terminated(s)
         truncated = (self.episode_length >= self.max_episode_steps) & ~terminated
+        if self.pool is not None:  # the goal platform is reached: the episode ends without a fall
+            goal = self.pool.sparse_end[self.tile] + ec.termination.goal_margin
+            truncated |= (s.base_pos[:, 0] > goal) & ~terminated
         for name, value in terms.items():
             self.episode_sums[name] += value
         self.episode_reward += reward
@@ -153,6 +165,9 @@ class LocomotionEnv:
             self._reset_envs(ended)
             s = self._read_state()
             s.foot_contact[ended] = False
+        if self.depth is not None:
+            self.depth.reset(ended, self.tile, self.backend.qpos)
+            self.depth.step(self.episode_length, self.tile, self.backend.qpos, done)
         self.state = s
         obs = self._observe(ended)
         return StepResult(obs, reward, terminated, truncated, final_critic, episode)
@@ -241,7 +256,10 @@ class LocomotionEnv:
         policy = [self.history.reshape(self.num_envs, -1)]
         if self.cfg.env.policy_heightmaps:
             policy.append(self.heightmaps)
-        return {"policy": torch.cat(policy, -1), "critic": self._critic_obs(s, clean)}
+        obs = {"policy": torch.cat(policy, -1), "critic": self._critic_obs(s, clean)}
+        if self.depth is not None:
+            obs["depth"] = self.depth.frames.clone()
+        return obs
 
     def _reset_envs(self, ids: torch.Tensor) -> None:
         k = len(ids)
@@ -312,6 +330,7 @@ class LocomotionEnv:
             "tile": self.tile.clone(),
             "spawn_xy": self.spawn_xy.clone(),
             "curriculum": self.curriculum.state_dict() if self.curriculum is not None else None,
+            "depth": self.depth.state_dict() if self.depth is not None else None,
         }
 
     def load_state_dict(self, st: dict) -> None:
@@ -332,6 +351,8 @@ class LocomotionEnv:
             setattr(self, k, st[k].clone())
         saved = st["episode_sums"]
         self.episode_sums = {k: saved[k].clone() if k in saved else torch.zeros(self.num_envs) for k in self.rewards}
+        if self.depth is not None and st.get("depth") is not None:
+            self.depth.load_state_dict(st["depth"])
         self.state = self._read_state()
 
     def close(self) -> None:

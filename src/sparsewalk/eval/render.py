@@ -4,20 +4,7 @@ from __future__ import annotations
 
 import os
 
-
-def select_gl_backend() -> str:
-    """Pick MUJOCO_GL before mujoco creates a context: keep the user's choice, else EGL, else OSMesa."""
-    if "MUJOCO_GL" in os.environ:
-        return os.environ["MUJOCO_GL"]
-    import ctypes.util
-
-    choice = "egl" if ctypes.util.find_library("EGL") else "osmesa"
-    os.environ["MUJOCO_GL"] = choice
-    if choice == "osmesa":
-        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-    else:
-        os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    return choice
+from sparsewalk._gl import select_gl_backend
 
 
 class Recorder:
@@ -35,7 +22,7 @@ class Recorder:
         except Exception as e:
             raise RuntimeError(
                 f"offscreen rendering failed with MUJOCO_GL={os.environ.get('MUJOCO_GL')} ({e}). Install the "
-                "EGL/OSMesa libraries with `bash scripts/install_system_deps.sh` (Debian: libegl1 libegl-mesa0 "
+                "EGL/OSMesa libraries with `bash scripts/setup.sh` (Debian: libegl1 libegl-mesa0 "
                 "libgl1-mesa-dri libosmesa6), or set MUJOCO_GL=osmesa"
             ) from None
         self.camera = mujoco.MjvCamera()

@@ -24,6 +24,8 @@ THIGH_GEOMS = tuple(f"{leg}_thigh" for leg in LEG_NAMES)
 SHANK_GEOMS = tuple(f"{leg}_shank" for leg in LEG_NAMES)
 TORSO_BODY = "TORSO"
 CAMERA_SITE = "head_camera"
+DEPTH_CAMERA = "head_depth"
+"""The MJCF camera of the head depth sensor (the oracle renders through it)."""
 
 # Default pose (action = 0), from the maker's legged_gym config: HipX 0.0, HipY -1.0, Knee 1.8 rad.
 DEFAULT_POSE = tuple(v for _ in LEG_NAMES for v in (0.0, -1.0, 1.8))

@@ -178,7 +178,20 @@ class Trainer:
         self.env_steps += n
         self.wall_time += t2 - t0
         stats |= {"time/collect_s": t1 - t0, "time/update_s": t2 - t1, "perf/env_steps_per_s": n / (t2 - t0)}
+        stats |= self.terrain_stats()
         return stats
+
+    def terrain_stats(self) -> dict[str, float]:
+        """Mean curriculum level of the envs on each tile type (and overall), for the logs."""
+        cur = self.env.curriculum
+        if cur is None:
+            return {}
+        out = {"terrain/level_mean": cur.level.float().mean().item()}
+        for name, t in cur.type_ids.items():
+            m = cur.type == t
+            if m.any() and name != "flat":
+                out[f"terrain/level_{name}"] = cur.level[m].float().mean().item()
+        return out
 
     # -- the loop ----------------------------------------------------------------------------------
     def learn(self) -> None:
@@ -213,6 +226,7 @@ class Trainer:
                     "reward": f"{stats.get('episode/reward', float('nan')):.2f}",
                     "ep_len": f"{stats.get('episode/length', float('nan')):.0f}",
                     "env_steps": f"{self.env_steps / 1e6:.1f}M",
+                    **({"level": f"{stats['terrain/level_mean']:.2f}"} if "terrain/level_mean" in stats else {}),
                 })
                 if self.iteration % cfg.train.save_interval == 0:
                     self.save()
