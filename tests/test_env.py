@@ -113,7 +113,7 @@ def test_terminations_and_truncations_are_separate(tiny_cfg):
 
 def _rollout(cfg, seed, steps=30):
     env = LocomotionEnv(cfg, seed=seed)
-    obs = env.reset()
+    env.reset()
     g = torch.Generator().manual_seed(123)
     out = []
     for _ in range(steps):

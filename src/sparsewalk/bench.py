@@ -115,3 +115,28 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
             "runs_no_robot": no_legs, "frame_period_steps": period, "ms_per_env_step": ms / period,
             "ms_per_control_step": ms * num_envs / period, "agree_1cm": float((np.abs(mine - ref) <= 0.01).mean()),
             "checked_images": k, "pixels": dc.height * dc.width, "renderer_ms_per_image": renderer_ms}
+
+
+def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
+    """Median timings of whole training iterations (collection plus update) of ``cfg``, after ``warmup``
+    iterations; with the collection split into env stepping (of which depth rendering) and the policy."""
+    import tempfile
+
+    from sparsewalk.train.trainer import make_trainer
+
+    with tempfile.TemporaryDirectory() as d:
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, run_dir=d))
+        tr = make_trainer(cfg, quiet=True)
+        runs = []
+        for k in range(warmup + iterations):
+            stats = tr.train_iteration()
+            if k >= warmup:
+                runs.append(stats)
+        tr.env.close()
+    med = lambda key: statistics.median(r.get(key, 0.0) for r in runs)  # noqa: E731
+    n = cfg.ppo.num_steps * cfg.env.num_envs
+    collect, update = med("time/collect_s"), med("time/update_s")
+    env_s, depth_s = med("time/env_step_s"), med("time/depth_s")
+    return {"train_env_steps_per_s": n / (collect + update), "collect_s": collect, "update_s": update,
+            "env_step_s": env_s, "depth_s": depth_s, "policy_s": collect - env_s if env_s else collect,
+            "steps_per_iteration": n, "iterations": iterations}

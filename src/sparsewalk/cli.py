@@ -16,7 +16,7 @@ import tyro
 
 from sparsewalk.config import PRESETS, Config, ConfigError, get_preset
 
-USAGE = """usage: sparsewalk {train,eval,play,bench,terrain} [OPTIONS]
+USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export} [OPTIONS]
 
 Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
 
@@ -26,6 +26,8 @@ commands:
   play    roll a checkpoint out and write a video (MP4 or GIF), rendered offscreen
   bench   throughput benchmarks (env, heightmap, depth); `bench env` last line: env_steps_per_s=... ratio=...
   terrain write a picture of one tile (top view, edge masks, body heightmap); last line: sparsity=...
+  info    a preset's architecture: parameters of every module
+  export  write the deployable ONNX graph of a checkpoint, with its metadata
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
 
@@ -135,6 +137,53 @@ class TerrainCommand:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ExportCommand:
+    """Export a checkpoint's deployable graph to ONNX, with its metadata (joint order, default pose, gains,
+    scales, camera intrinsics and preprocessing, rates), and check onnxruntime against torch."""
+
+    checkpoint: str
+    """Path of a checkpoint written by `sparsewalk train`."""
+    out: str = "policy.onnx"
+    """Output .onnx file."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchPolicyCommand:
+    """Time one 50 Hz tick of the exported ONNX graph (batch 1) on one core with onnxruntime.
+    Last line: median_ms=<x> p99_ms=<y>."""
+
+    onnx: str | None = None
+    """An exported policy; default: export the untrained architecture of --preset to a temporary file."""
+    preset: str = "proposed"
+    """Architecture timed when --onnx is not given."""
+    ticks: int = 2000
+    """Timed ticks (after 100 warm-up ticks)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchTrainCommand:
+    """Time whole training iterations (collection plus update) of a preset, with a breakdown by stage.
+    Last line: train_env_steps_per_s=<x>."""
+
+    preset: str = "proposed"
+    """Preset to train."""
+    num_envs: int = 1024
+    """Parallel envs."""
+    iterations: int = 2
+    """Timed iterations (after one warm-up iteration); medians are reported."""
+    threads: int = 0
+    """Physics and torch threads; 0 uses every core."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class InfoCommand:
+    """Print a preset's policy architecture: the parameter count of every module and the input sizes."""
+
+    preset: str = "proposed"
+    """Preset to describe."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class BenchEnvCommand:
     """Env control steps/s of the full env (observations, rewards, resets, randomisation) and of bare
     batched physics of the same model with the same threads, measured alternately in one run."""
@@ -193,9 +242,9 @@ def _train(argv: list[str]) -> int:
     base = get_preset(_preset_from_argv(argv))
     cmd = tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train")
     get_preset(cmd.cfg.preset)
-    from sparsewalk.train.trainer import Trainer
+    from sparsewalk.train.trainer import make_trainer
 
-    trainer = Trainer(cmd.cfg, resume=cmd.resume, quiet=cmd.quiet)
+    trainer = make_trainer(cmd.cfg, resume=cmd.resume, quiet=cmd.quiet)
     print(f"run dir: {trainer.run_dir}  iteration {trainer.iteration}/{cmd.cfg.train.max_iterations}", file=sys.stderr)
     trainer.learn()
     print(f"checkpoint: {trainer.run_dir / 'checkpoint.pt'}  policy: {trainer.run_dir / 'policy.pt'}")
@@ -249,9 +298,10 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     jp, mp = write_crossing(rows, prefix, cmd.checkpoint)
     print(crossing_markdown(rows, cmd.checkpoint))
     print(f"wrote {jp} and {mp}")
-    r = rows[-1] if len(rows) == 1 else {k: sum(x[k] for x in rows) / len(rows)
-                                        for k in ("success_rate", "traversal_rate", "mev")}
-    print(f"success_rate={r['success_rate']:.4f} traversal_rate={r['traversal_rate']:.4f} mev={r['mev']:.4f}")
+    keys = ("success_rate", "traversal_rate", "mev") + (("mae_cm",) if all("mae_cm" in x for x in rows) else ())
+    r = rows[-1] if len(rows) == 1 else {k: sum(x[k] for x in rows) / len(rows) for k in keys}
+    line = f"success_rate={r['success_rate']:.4f} traversal_rate={r['traversal_rate']:.4f} mev={r['mev']:.4f}"
+    print(line + (f" mae_cm={r['mae_cm']:.2f}" if "mae_cm" in keys else ""))
     return 0
 
 
@@ -302,9 +352,11 @@ def _terrain(argv: list[str]) -> int:
 
 def _bench(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: sparsewalk bench {env,heightmap,depth} [OPTIONS]\n\n  env        env vs bare-physics throughput"
+        print("usage: sparsewalk bench {env,heightmap,depth,policy,train} [OPTIONS]\n\n  env        env vs bare-physics throughput"
               "\n  heightmap  ground-truth heightmap cost per control step"
-              "\n  depth      ray-cast depth cost and agreement with MuJoCo's renderer\n\n"
+              "\n  depth      ray-cast depth cost and agreement with MuJoCo's renderer"
+              "\n  policy     one 50 Hz tick of the exported ONNX graph on one core"
+              "\n  train      whole training iterations, with a breakdown by stage\n\n"
               "`sparsewalk bench NAME --help` documents its options.")
         return 0 if argv else 2
     what, rest = argv[0], argv[1:]
@@ -312,8 +364,12 @@ def _bench(argv: list[str]) -> int:
         return _bench_heightmap(rest)
     if what == "depth":
         return _bench_depth(rest)
+    if what == "policy":
+        return _bench_policy(rest)
+    if what == "train":
+        return _bench_train(rest)
     if what != "env":
-        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env', 'heightmap', 'depth']")
+        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env', 'heightmap', 'depth', 'policy', 'train']")
     cmd = tyro.cli(BenchEnvCommand, args=rest, prog="sparsewalk bench env")
     import os
 
@@ -388,7 +444,114 @@ def _bench_depth(argv: list[str]) -> int:
     return 0
 
 
-COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "terrain": _terrain}
+def _export(argv: list[str]) -> int:
+    cmd = tyro.cli(ExportCommand, args=argv, prog="sparsewalk export")
+    if Path(cmd.out).suffix.lower() != ".onnx":
+        raise ConfigError(f"invalid value --out={cmd.out!r}: allowed a path ending in .onnx")
+    from sparsewalk.deploy.export import export_onnx, max_abs_difference
+    from sparsewalk.eval.policy_io import load_policy
+
+    policy, cfg, _ = load_policy(cmd.checkpoint)
+    try:
+        path = export_onnx(policy, cfg, cmd.out)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    diff = max_abs_difference(policy, cfg, path)
+    print(f"wrote {path} (preset {cfg.preset}); onnxruntime vs torch over 5 recurrent steps: max abs diff {diff:.2e}")
+    return 0
+
+
+def _bench_train(argv: list[str]) -> int:
+    cmd = tyro.cli(BenchTrainCommand, args=argv, prog="sparsewalk bench train")
+    if cmd.num_envs <= 0 or cmd.iterations <= 0:
+        raise ConfigError("invalid bench option: --num-envs and --iterations must be >= 1")
+    import os
+
+    from sparsewalk.bench import bench_train, with_num_envs
+    from sparsewalk.train.trainer import set_threads
+
+    cfg = with_num_envs(get_preset(cmd.preset), cmd.num_envs)
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads),
+                              train=dataclasses.replace(cfg.train, torch_threads=cmd.threads))
+    set_threads(cmd.threads)
+    r = bench_train(cfg, iterations=cmd.iterations)
+    it = r["collect_s"] + r["update_s"]
+    print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
+          f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations")
+    print(f"iteration {it:.2f} s = collection {r['collect_s']:.2f} s (env steps {r['env_step_s']:.2f} s, of which "
+          f"depth {r['depth_s']:.2f} s; policy and bookkeeping {r['policy_s']:.2f} s) + update {r['update_s']:.2f} s")
+    print(f"train_env_steps_per_s={r['train_env_steps_per_s']:.0f}")
+    return 0
+
+
+def _bench_policy(argv: list[str]) -> int:
+    cmd = tyro.cli(BenchPolicyCommand, args=argv, prog="sparsewalk bench policy")
+    if cmd.ticks <= 0:
+        raise ConfigError("invalid bench option: --ticks must be >= 1")
+    import tempfile
+
+    from sparsewalk.deploy.runtime import time_ticks
+
+    path = cmd.onnx
+    tmp = None
+    if path is None:
+        from sparsewalk.deploy.export import export_onnx
+        from sparsewalk.models.paper import PaperPolicy
+
+        cfg = get_preset(cmd.preset)
+        if cfg.model.kind != "paper":
+            raise ConfigError(f"bench policy times the paper model's graph; preset {cmd.preset!r} is "
+                              f"{cfg.model.kind!r}: pass --onnx or a paper preset (e.g. proposed)")
+        from sparsewalk.env.observations import obs_dims
+
+        dc = cfg.env.depth
+        policy = PaperPolicy(cfg.model, cfg.env.obs.history, obs_dims(cfg.env)[1], (dc.frames, dc.height, dc.width),
+                             cfg.ppo.actor_hidden, cfg.ppo.critic_hidden)
+        tmp = tempfile.TemporaryDirectory()
+        path = export_onnx(policy, cfg, Path(tmp.name) / "policy.onnx")
+    r = time_ticks(path, cmd.ticks)
+    print(f"{path}: {cmd.ticks} ticks of batch 1 on one core (onnxruntime, 1 thread)")
+    print(f"tick ms: median {r['median_ms']:.3f}, p90 {r['p90_ms']:.3f}, p99 {r['p99_ms']:.3f}, max {r['max_ms']:.3f}")
+    print(f"median_ms={r['median_ms']:.3f} p99_ms={r['p99_ms']:.3f}")
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+def _info(argv: list[str]) -> int:
+    cmd = tyro.cli(InfoCommand, args=argv, prog="sparsewalk info")
+    from sparsewalk.env.observations import obs_dims
+
+    cfg = get_preset(cmd.preset)
+    actor_dim, critic_dim = obs_dims(cfg.env)
+    p = cfg.ppo
+    if cfg.model.kind == "paper":
+        from sparsewalk.models.paper import PaperPolicy
+
+        dc = cfg.env.depth
+        policy = PaperPolicy(cfg.model, cfg.env.obs.history, critic_dim, (dc.frames, dc.height, dc.width),
+                             p.actor_hidden, p.critic_hidden)
+        blocks = policy.modules_by_block()
+        inputs = (f"depth {dc.frames}x{dc.height}x{dc.width}" if dc.enabled else "no depth") + \
+            f", o^H1 {actor_dim}, critic [o_t, s_t] {critic_dim}; map source: {cfg.model.map_source}"
+    else:
+        from sparsewalk.algo.actor_critic import ActorCritic
+
+        policy = ActorCritic(actor_dim, critic_dim, 12, p.actor_hidden, p.critic_hidden)
+        blocks = {"actor MLP": policy.actor, "critic MLP": policy.critic}
+        inputs = f"actor {actor_dim}, critic {critic_dim}"
+    print(f"preset {cmd.preset} ({cfg.model.kind} model): inputs {inputs}")
+    width = max(len(k) for k in [*blocks, "total (with the action std)"]) + 2
+    for name, mod in blocks.items():
+        print(f"  {name:<{width}s}{sum(q.numel() for q in mod.parameters()):>10,d}")
+    total = sum(q.numel() for q in policy.parameters())
+    print(f"  {'total (with the action std)':<{width}s}{total:>10,d}")
+    print(f"parameters={total}")
+    return 0
+
+
+COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "terrain": _terrain, "info": _info,
+            "export": _export}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import torch
 
-from sparsewalk.algo.actor_critic import ActorCritic
 from sparsewalk.algo.storage import RolloutStorage
 from sparsewalk.config import PPOConfig
 
@@ -45,7 +44,7 @@ def ppo_loss(
 class PPO:
     """Owns the optimiser and runs the update over a filled :class:`RolloutStorage`."""
 
-    def __init__(self, policy: ActorCritic, cfg: PPOConfig) -> None:
+    def __init__(self, policy: torch.nn.Module, cfg: PPOConfig) -> None:
         self.policy = policy
         self.cfg = cfg
         self.learning_rate = cfg.learning_rate
@@ -68,13 +67,7 @@ class PPO:
                 sigma, mu = dist.stddev, dist.mean
                 kl = (torch.log(sigma / mb["sigma"]) + (mb["sigma"].square() + (mb["mu"] - mu).square())
                       / (2 * sigma.square()) - 0.5).sum(-1).mean()
-            if cfg.schedule == "adaptive":
-                if kl > 2 * cfg.desired_kl:
-                    self.learning_rate = max(1e-5, self.learning_rate / 1.5)
-                elif 0 < kl < cfg.desired_kl / 2:
-                    self.learning_rate = min(1e-2, self.learning_rate * 1.5)
-                for group in self.optimizer.param_groups:
-                    group["lr"] = self.learning_rate
+            self.adapt_learning_rate(kl)
 
             self.optimizer.zero_grad()
             loss.total.backward()
@@ -89,6 +82,18 @@ class PPO:
         out["ppo/learning_rate"] = self.learning_rate
         out["ppo/action_std"] = self.policy.log_std.exp().mean().item()
         return out
+
+    def adapt_learning_rate(self, kl: torch.Tensor) -> None:
+        """rsl_rl's adaptive schedule: divide by 1.5 above twice the desired KL, multiply below half of it."""
+        cfg = self.cfg
+        if cfg.schedule != "adaptive":
+            return
+        if kl > 2 * cfg.desired_kl:
+            self.learning_rate = max(1e-5, self.learning_rate / 1.5)
+        elif 0 < kl < cfg.desired_kl / 2:
+            self.learning_rate = min(1e-2, self.learning_rate * 1.5)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.learning_rate
 
     def state_dict(self) -> dict:
         return {"optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate}

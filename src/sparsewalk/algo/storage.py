@@ -5,7 +5,21 @@ from __future__ import annotations
 import torch
 
 
-class RolloutStorage:
+class StepBuffers:
+    """(T, N, ...) tensors filled one step at a time: ``add(name=value, ...)`` writes row ``step``."""
+
+    step: int = 0
+
+    def add(self, **items: torch.Tensor) -> None:
+        for k, v in items.items():
+            getattr(self, k)[self.step] = v
+        self.step += 1
+
+    def clear(self) -> None:
+        self.step = 0
+
+
+class RolloutStorage(StepBuffers):
     """Fixed-size (T, N, ...) buffers filled step by step."""
 
     def __init__(self, num_steps: int, num_envs: int, actor_dim: int, critic_dim: int, num_actions: int) -> None:
@@ -23,14 +37,6 @@ class RolloutStorage:
         self.returns = torch.zeros(T, N)
         self.step = 0
         self.num_steps = T
-
-    def add(self, **items: torch.Tensor) -> None:
-        for k, v in items.items():
-            getattr(self, k)[self.step] = v
-        self.step += 1
-
-    def clear(self) -> None:
-        self.step = 0
 
     def minibatches(self, num_minibatches: int, epochs: int, gen: torch.Generator):
         """Yield flat (B, ...) minibatch dicts, a fresh permutation per epoch."""

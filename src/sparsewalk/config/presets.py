@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable
 
-from sparsewalk.config.schema import Config, ConfigError, TrainConfig
+from sparsewalk.config.schema import Config, ConfigError, DepthConfig, ModelConfig, TrainConfig
 
 
 def flat_blind() -> Config:
@@ -24,9 +24,56 @@ def hmap_gt() -> Config:
     )
 
 
+def proposed() -> Config:
+    """The paper's method: depth + proprioception, T-RCr (rough MLP + U-Net refine) feeding the I-E
+    estimator, asymmetric actor-critic, AdaSmpl, feet-edge reward, terrain progressive curriculum."""
+    base = flat_blind()
+    return dataclasses.replace(
+        base, preset="proposed", model=ModelConfig(kind="paper"),
+        env=dataclasses.replace(base.env, terrain="mixed", privileged_heightmaps=True,
+                                depth=DepthConfig(enabled=True)),
+        train=dataclasses.replace(base.train, run_dir="runs/proposed"),
+    )
+
+
+def _ablation(name: str, doc: str, model: dict | None = None, env: Callable[[Config], dict] | None = None):
+    """A preset that differs from ``proposed`` only in the given model fields / env fields."""
+
+    def make() -> Config:
+        base = proposed()
+        m = dataclasses.replace(base.model, **(model or {}))
+        e = dataclasses.replace(base.env, **(env(base) if env else {}))
+        return dataclasses.replace(base, preset=name, model=m, env=e,
+                                   train=dataclasses.replace(base.train, run_dir=f"runs/{name}"))
+
+    make.__doc__ = doc
+    make.__name__ = name
+    return make
+
+
+ABLATIONS: dict[str, Callable[[], Config]] = {
+    "no_adasmpl": _ablation("no_adasmpl", "w/o AdaSmpl: the policy always sees the reconstruction.",
+                            model={"adasmpl": False}),
+    "no_ftedge": _ablation("no_ftedge", "w/o feet-edge reward.",
+                           env=lambda b: {"rewards": dataclasses.replace(b.env.rewards, feet_edge=0.0)}),
+    "no_terprog": _ablation("no_terprog", "w/o the terrain progressive curriculum: sparse types uniformly.",
+                            env=lambda b: {"curriculum": dataclasses.replace(b.env.curriculum, progressive=False)}),
+    "no_trcr": _ablation("no_trcr", "w/o T-RCr: depth through a CNN and a 2D-GRU, no reconstruction.",
+                         model={"map_source": "depth_gru"}),
+    "no_prop": _ablation("no_prop", "w/o Prop: T-RCr gets no proprioception.", model={"trcr_proprio": False}),
+    "no_gru": _ablation("no_gru", "w/o GRU: an MLP instead of T-RCr's GRU.", model={"trcr_memory": "mlp"}),
+    "no_refine": _ablation("no_refine", "w/o Refine: the rough map goes straight to the policy.",
+                           model={"refine": False}),
+    "no_hf": _ablation("no_hf", "w/o H^f: the estimator predicts foot clearances instead (Appendix C).",
+                       model={"foot_target": "clearance"}),
+}
+
+
 PRESETS: dict[str, Callable[[], Config]] = {
     "flat_blind": flat_blind,
     "hmap_gt": hmap_gt,
+    "proposed": proposed,
+    **ABLATIONS,
 }
 
 

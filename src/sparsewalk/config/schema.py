@@ -537,6 +537,41 @@ class PPOConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ModelConfig:
+    """The policy architecture: 'mlp' (actor MLP over the proprioceptive history [+ heightmaps]) or 'paper'
+    (terrain reconstructor + implicit-explicit estimator + actor, paper Table 5). The switches below only
+    matter for 'paper'; each ablation preset flips exactly one of them."""
+
+    kind: Literal["mlp", "paper"] = "mlp"
+    """'mlp' or 'paper'."""
+    map_source: Literal["reconstruction", "ground_truth", "depth_gru"] = "reconstruction"
+    """What the estimator's map encoder sees: T-RCr's refined map, the ground-truth H^b (HMap GT), or no map
+    at all with a 2D-GRU depth encoding in its place (w/o T-RCr)."""
+    trcr_proprio: bool = True
+    """T-RCr receives z^prop (False: w/o Prop)."""
+    trcr_memory: Literal["gru", "mlp"] = "gru"
+    """T-RCr's memory: a GRU, or an MLP with no recurrence (w/o GRU)."""
+    refine: bool = True
+    """U-Net refinement of the rough map (False: w/o Refine, the rough map goes to the policy)."""
+    foot_target: Literal["heightmap", "clearance"] = "heightmap"
+    """What z^f decodes to: the 4 x 5 x 5 foot heightmaps H^f, or the 4 foot clearances (w/o H^f)."""
+    adasmpl: bool = True
+    """Adaptive sampling of the ground-truth map as the policy's input (False: w/o AdaSmpl)."""
+    adasmpl_window: int = 200
+    """Episodes of the rolling window whose returns give CV(R) for p_smpl = tanh(CV(R))."""
+    latent_dim: int = 16
+    """Size of the VAE latent z and of the encodings z^b and z^f (the paper's 16)."""
+    unet_channels: int = 4
+    """Base channels of the U-Net refine decoder (its width is the main CPU cost)."""
+    kl_weight: float = 0.001
+    """Weight of the KL term of the VAE latent."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "adasmpl_window", "latent_dim", "unet_channels")
+        _non_negative(self, "kl_weight")
+
+
+@dataclass(frozen=True, kw_only=True)
 class TrainConfig:
     """The training run."""
 
@@ -568,6 +603,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
@@ -582,6 +618,15 @@ class Config:
                f"a range below one frame period ({1.0 / dc.rate_hz:g} s)")
         _check(not (dc.enabled and self.env.terrain == "flat"), "EnvConfig.depth.enabled", dc.enabled,
                "True only with a terrain ('mixed' or a tile type): the depth camera ray casts the tiles")
+        if self.model.kind == "paper":
+            e, m = self.env, self.model
+            _check(e.privileged_heightmaps, "EnvConfig.privileged_heightmaps", e.privileged_heightmaps,
+                   "True with --model.kind paper (H^b and H^f are its supervision targets)")
+            _check(not e.policy_heightmaps, "EnvConfig.policy_heightmaps", e.policy_heightmaps,
+                   "False with --model.kind paper (the map reaches the policy through the estimator)")
+            needs_depth = m.map_source != "ground_truth"
+            _check(dc.enabled == needs_depth, "EnvConfig.depth.enabled", dc.enabled,
+                   f"{needs_depth} with --model.map-source {m.map_source}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -5,7 +5,8 @@ randomly generated tiles) with a fixed forward command and no domain randomisati
 - success: the base crosses the whole sparse part (at least 6 m) before a fall;
 - traversal: progress over the sparse part before the fall (or the timeout) / its length, clipped to [0, 1];
 - MEV: touchdowns (a foot's contact switching on) inside an edge mask / all touchdowns, counted until the
-  robot succeeds or falls.
+  robot succeeds or falls;
+- MAE (policies with a reconstructor): mean |H^refined - H^b| in cm over the steps of robots still crossing.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
                       vx: float = 0.8, seed: int = 1, progress: bool = True) -> dict:
     ecfg = crossing_config(cfg, terrain, level, robots, tiles, vx)
     env = LocomotionEnv(ecfg, seed=seed)
+    if hasattr(act, "reset"):
+        act.reset()
     obs = env.reset()
     pool, n = env.pool, env.num_envs
     start, end = pool.sparse_start[env.tile], pool.sparse_end[env.tile]
@@ -47,11 +50,22 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
     last_contact = torch.ones(n, 4, dtype=torch.bool)
     touchdowns = torch.zeros(n)
     violations = torch.zeros(n)
+    mae_sum, mae_count = 0.0, 0
     for _ in tqdm(range(env.max_episode_steps), desc=f"eval {terrain} L{level}", unit="step", disable=not progress,
                   leave=False):
-        res = env.step(act(obs["policy"]))
+        a = act(obs)
+        recon = getattr(act, "last_map", None)
+        if recon is not None:  # reconstruction error of robots still crossing, at the state the obs shows
+            from sparsewalk.algo.paper_ppo import targets_from_critic
+
+            err = (recon - targets_from_critic(obs["critic"])["hb"]).abs().mean((1, 2))
+            mae_sum += torch.where(live, err, torch.zeros(())).sum().item()
+            mae_count += int(live.sum())
+        res = env.step(a)
         s = env.state
         ended = res.terminated | res.truncated
+        if hasattr(act, "done"):
+            act.done(ended)
         # The state reached by this step, before any reset: final_critic_obs keeps it for ended envs, but the
         # position is simplest read before resets, so ended envs use their last recorded progress.
         x = torch.where(ended, best + start, s.base_pos[:, 0])
@@ -82,6 +96,7 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         "mev": float(violations.sum()) / total_td if total_td else 0.0,
         "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td),
         "sparse_length_m": float(length.mean()), "per_tile": per_tile,
+        **({"mae_cm": 100.0 * mae_sum / mae_count} if mae_count else {}),
     }
 
 
@@ -89,12 +104,13 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
     lines = [f"# Crossing eval: `{checkpoint}`", "",
              "Success: crossing the whole sparse part (>= 6 m) without a fall. Traversal: progress before a "
              "fall / sparse length. MEV: touchdowns in an edge mask / all touchdowns.", "",
-             "| terrain | level | robots | tiles | vx cmd | success | traversal | MEV |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| terrain | level | robots | tiles | vx cmd | success | traversal | MEV | MAE [cm] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
+        mae = f"{r['mae_cm']:.2f}" if "mae_cm" in r else "—"
         lines.append(f"| {r['terrain']} | {r['level']} | {r['robots']} | {r['tiles']} | {r['vx']:.2f} | "
                      f"{r['success_rate']:.3f} | {r['traversal_rate']:.3f} ± {r['traversal_std']:.3f} | "
-                     f"{r['mev']:.3f} |")
+                     f"{r['mev']:.3f} | {mae} |")
     return "\n".join(lines) + "\n"
 
 

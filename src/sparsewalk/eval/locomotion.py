@@ -88,6 +88,8 @@ def evaluate_locomotion(act, cfg: Config, *, episodes: int = 256, seed: int = 1,
                         checkpoint: str = "", iteration: int = 0, env_steps: int = 0) -> LocomotionReport:
     ecfg = eval_config(cfg, episodes, randomize, noise)
     env = LocomotionEnv(ecfg, seed=seed)
+    if hasattr(act, "reset"):
+        act.reset()
     obs = env.reset()
     n, steps = env.num_envs, env.max_episode_steps
     settle = int(round(settle_s / env.dt))
@@ -100,7 +102,9 @@ def evaluate_locomotion(act, cfg: Config, *, episodes: int = 256, seed: int = 1,
     hi = ecfg.env.commands.lin_vel_x[1]
     for _ in tqdm(range(steps), desc="eval", unit="step", disable=not progress, leave=False):
         cmd = env.commands.clone()
-        res = env.step(act(obs["policy"]))
+        res = env.step(act(obs))
+        if hasattr(act, "done"):
+            act.done(res.terminated | res.truncated)
         s = env.state
         # Steps of robots still in their first episode; the reached state is measured before any reset.
         counted = live & ~(res.terminated | res.truncated) & (since_change >= settle)

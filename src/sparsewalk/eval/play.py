@@ -39,7 +39,9 @@ def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, y
     for t in range(steps):
         turning = t >= steps // 2 and yaw != 0.0
         env.commands[:] = torch.tensor([0.0, 0.0, yaw]) if turning else torch.tensor([vx, 0.0, 0.0])
-        obs = env.step(act(obs["policy"])).obs
+        res = env.step(act(obs))
+        act.done(res.terminated | res.truncated)
+        obs = res.obs
         if t % every == 0:
             frames.append(rec.frame(env.backend.qpos[0].numpy(), env.backend.qvel[0].numpy()))
     rec.close()
@@ -90,7 +92,8 @@ def depth_strip(checkpoint: str, out: str, *, terrain: str | None, level: int = 
     last = obs["depth"][0, -1].clone()
     for t in range(start + period * (frames + 2) * 3):
         env.commands[:] = torch.tensor([vx, 0.0, 0.0])
-        res = env.step(act(obs["policy"]))
+        res = env.step(act(obs))
+        act.done(res.terminated | res.truncated)
         obs = res.obs
         if bool(res.terminated[0] | res.truncated[0]):
             shots.clear()  # keep consecutive frames of one episode

@@ -29,8 +29,15 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
 
     p = cfg.ppo
     actor_dim, critic_dim = obs_dims(cfg.env)
-    policy = ActorCritic(actor_dim, critic_dim, 12, p.actor_hidden,
-                         p.critic_hidden, p.init_noise_std, p.normalize_obs)
+    if cfg.model.kind == "paper":
+        from sparsewalk.models.paper import PaperPolicy
+
+        dc = cfg.env.depth
+        policy = PaperPolicy(cfg.model, cfg.env.obs.history, critic_dim, (dc.frames, dc.height, dc.width),
+                             p.actor_hidden, p.critic_hidden, p.init_noise_std)
+    else:
+        policy = ActorCritic(actor_dim, critic_dim, 12, p.actor_hidden,
+                             p.critic_hidden, p.init_noise_std, p.normalize_obs)
     try:
         policy.load_state_dict(payload["policy"])
     except (RuntimeError, KeyError) as e:
@@ -39,11 +46,44 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
     return policy, cfg, payload
 
 
-def deterministic_actor(policy: ActorCritic):
-    """obs (N, D) -> mean action (N, 12), without gradients."""
+class Actor:
+    """obs dict -> deterministic actions (N, 12) without gradients. For the paper's model it carries the
+    recurrent state: call :meth:`done` with the envs whose episode ended after every env step.
+    ``last_map`` is the reconstruction (N, 33, 17) of the last call, or None."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+        self.recurrent = not isinstance(policy, ActorCritic)
+        self.state: dict[str, torch.Tensor] | None = None
+        self.last_map: torch.Tensor | None = None
 
     @torch.no_grad()
-    def act(obs: torch.Tensor) -> torch.Tensor:
-        return policy.action_mean(obs)
+    def __call__(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        if not self.recurrent:
+            return self.policy.action_mean(obs["policy"])
+        from sparsewalk.algo.paper_ppo import targets_from_critic
 
-    return act
+        n = obs["policy"].shape[0]
+        if self.state is None:
+            self.state = self.policy.initial_state(n)
+        gt = targets_from_critic(obs["critic"])["hb"] if self.policy.source == "ground_truth" else None
+        out = self.policy.step(obs["policy"], obs.get("depth"), self.state, gt_map=gt)
+        self.state = out["state"]
+        self.last_map = out["refined"]
+        return out["mean"]
+
+    def reset(self) -> None:
+        """Forget the recurrent state (a new env, possibly of another size)."""
+        self.state = None
+        self.last_map = None
+
+    def done(self, ended: torch.Tensor) -> None:
+        """Zero the recurrent state of envs whose episode ended (bool (N,) or indices)."""
+        if self.state is not None:
+            for v in self.state.values():
+                v[ended] = 0.0
+
+
+def deterministic_actor(policy) -> Actor:
+    """The :class:`Actor` of a loaded policy (either model kind)."""
+    return Actor(policy)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import time
 
 import mujoco
 import numpy as np
@@ -315,8 +316,19 @@ class DepthStream:
         self.phase = torch.zeros(n, dtype=torch.long)
         self.latency = torch.zeros(n, dtype=torch.long)
         self.jitter = torch.zeros(n, 4)
+        self.seconds = 0.0
+        """Wall time spent rendering, noising and preprocessing frames (for the benchmarks)."""
+        self.version = torch.zeros(n, dtype=torch.long)
+        """Counts the changes of each env's frames (new deliveries and resets): consumers cache per version."""
 
     def _capture(self, ids: torch.Tensor, tiles: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+        t0 = time.perf_counter()
+        try:
+            return self._render(ids, tiles, qpos)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def _render(self, ids: torch.Tensor, tiles: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
         cfg = self.cfg
         metric = torch.from_numpy(self.camera.render(tiles[ids].numpy(), qpos[ids].numpy(),
                                                      self.jitter[ids].double().numpy()))
@@ -340,6 +352,7 @@ class DepthStream:
             self.jitter[ids] = 0.0
         self.release[ids] = -1
         self.frames[ids] = self._capture(ids, tiles, qpos)[:, None].expand(-1, cfg.frames, -1, -1)
+        self.version[ids] += 1
 
     def step(self, step_count: torch.Tensor, tiles: torch.Tensor, qpos: torch.Tensor, skip: torch.Tensor) -> None:
         """After a control step: capture where due, then deliver frames whose latency has passed.
@@ -355,9 +368,11 @@ class DepthStream:
             ids = ready.nonzero().squeeze(-1)
             self.frames[ids] = torch.cat([self.frames[ids, 1:], self.pending[ids, None]], 1)
             self.release[ids] = -1
+            self.version[ids] += 1
 
     def state_dict(self) -> dict:
-        return {k: getattr(self, k).clone() for k in ("frames", "pending", "release", "phase", "latency", "jitter")}
+        return {k: getattr(self, k).clone()
+                for k in ("frames", "pending", "release", "phase", "latency", "jitter", "version")}
 
     def load_state_dict(self, st: dict) -> None:
         for k, v in st.items():

@@ -86,11 +86,8 @@ class Trainer:
         self.cfg = cfg
         self.env = LocomotionEnv(cfg, seed=cfg.train.seed)
         torch.manual_seed(cfg.train.seed)  # network initialisation is the only user of the global RNG
-        self.policy = build_policy(cfg, self.env)
-        self.ppo = PPO(self.policy, cfg.ppo)
-        self.storage = RolloutStorage(cfg.ppo.num_steps, self.env.num_envs, self.env.policy_obs_dim,
-                                      self.env.critic_obs_dim, self.env.num_actions)
         self.gen = torch.Generator().manual_seed(cfg.train.seed + 1)
+        self._build()
         self.iteration = 0
         self.env_steps = 0
         self.wall_time = 0.0
@@ -103,6 +100,21 @@ class Trainer:
         self.writer = None
         self._recent: dict[str, list[float]] = {}
 
+    def _build(self) -> None:
+        """Policy, optimiser and rollout storage of the model kind ('mlp' here; see PaperTrainer)."""
+        cfg = self.cfg
+        self.policy = build_policy(cfg, self.env)
+        self.ppo = PPO(self.policy, cfg.ppo)
+        self.storage = RolloutStorage(cfg.ppo.num_steps, self.env.num_envs, self.env.policy_obs_dim,
+                                      self.env.critic_obs_dim, self.env.num_actions)
+
+    def _extra_state(self) -> dict:
+        """Learner state beyond the policy and optimiser that an exact resume needs."""
+        return {}
+
+    def _load_extra_state(self, st: dict) -> None:
+        pass
+
     # -- checkpoints -------------------------------------------------------------------------------
     def _payload(self, full: bool) -> dict:
         out = {
@@ -114,7 +126,7 @@ class Trainer:
         }
         if full:
             out.update(ppo=self.ppo.state_dict(), gen=self.gen.get_state(), env=self.env.state_dict(),
-                       obs={k: v.clone() for k, v in self.obs.items()})
+                       obs={k: v.clone() for k, v in self.obs.items()}, learner=self._extra_state())
         return out
 
     def save(self) -> Path:
@@ -133,6 +145,7 @@ class Trainer:
         self.iteration = payload["iteration"]
         self.env_steps = payload["env_steps"]
         self.wall_time = payload["wall_time"]
+        self._load_extra_state(payload.get("learner", {}))
 
     # -- one iteration -----------------------------------------------------------------------------
     @torch.no_grad()
@@ -147,21 +160,28 @@ class Trainer:
             actions, logp, mu, sigma = pol.act(a_obs, self.gen)
             values = pol.value(c_obs)
             res = env.step(actions)
-            reward = res.reward.clone()
-            if res.truncated.any():
-                # Timeouts bootstrap from the value of the state the step actually reached.
-                tr = res.truncated.nonzero().squeeze(-1)
-                reward[tr] += gamma * pol.value(res.final_critic_obs[tr])
+            reward = self._bootstrapped_reward(res)
             st.add(actor_obs=a_obs, critic_obs=c_obs, actions=actions, log_probs=logp, mu=mu, sigma=sigma,
                    values=values, rewards=reward, dones=(res.terminated | res.truncated).float())
-            for k, v in res.episode.items():
-                if len(v):
-                    self._recent.setdefault(k, []).extend(v.float().tolist())
+            self._record_episodes(res)
             self.obs = res.obs
         last_values = pol.value(self.obs["critic"])
         st.advantages, st.returns = compute_gae(st.rewards, st.values, st.dones, last_values, gamma,
                                                 self.cfg.ppo.lam)
         return {"collect/step_reward": st.rewards.mean().item()}
+
+    def _bootstrapped_reward(self, res) -> torch.Tensor:
+        """The step reward, plus gamma * V(reached state) where the episode timed out (truncation)."""
+        reward = res.reward.clone()
+        if res.truncated.any():
+            tr = res.truncated.nonzero().squeeze(-1)
+            reward[tr] += self.cfg.ppo.gamma * self.policy.value(res.final_critic_obs[tr])
+        return reward
+
+    def _record_episodes(self, res) -> None:
+        for k, v in res.episode.items():
+            if len(v):
+                self._recent.setdefault(k, []).extend(v.float().tolist())
 
     def update(self) -> dict[str, float]:
         self.policy.train()
@@ -242,3 +262,121 @@ class Trainer:
             bar.close()
             log.close()
             self.writer.close()
+
+
+class PaperTrainer(Trainer):
+    """Single-stage training of the paper's model (``--model.kind paper``): recurrent rollouts whose hidden
+    states reset at episode ends, AdaSmpl per episode, and :class:`~sparsewalk.algo.paper_ppo.PaperPPO`."""
+
+    def _build(self) -> None:
+        from sparsewalk.algo.paper_ppo import AdaSmpl, PaperPPO, SequenceStorage
+        from sparsewalk.models.paper import PaperPolicy
+
+        cfg, env = self.cfg, self.env
+        dc = cfg.env.depth
+        self.depth_shape = (dc.frames, dc.height, dc.width) if dc.enabled else None
+        p = cfg.ppo
+        self.policy = PaperPolicy(cfg.model, cfg.env.obs.history, env.critic_obs_dim,
+                                  self.depth_shape or (dc.frames, dc.height, dc.width), p.actor_hidden,
+                                  p.critic_hidden, p.init_noise_std)
+        self.ppo = PaperPPO(self.policy, p, cfg.model)
+        foot_dim = 100 if cfg.model.foot_target == "heightmap" else 4
+        self.storage = SequenceStorage(p.num_steps, env.num_envs, env.policy_obs_dim, env.critic_obs_dim,
+                                       self.depth_shape, foot_dim)
+        n = env.num_envs
+        self.hidden = self.policy.initial_state(n)
+        use_ada = cfg.model.adasmpl and cfg.model.map_source == "reconstruction"
+        self.adasmpl = AdaSmpl(n, cfg.model.adasmpl_window, use_ada, self.gen)
+        self.depth_feats: torch.Tensor | None = None
+        self.seen_version = torch.full((n,), -1, dtype=torch.long)
+
+    def _extra_state(self) -> dict:
+        return {"hidden": {k: v.clone() for k, v in self.hidden.items()}, "adasmpl": self.adasmpl.state_dict()}
+
+    def _load_extra_state(self, st: dict) -> None:
+        if st:
+            self.hidden = {k: v.clone() for k, v in st["hidden"].items()}
+            self.adasmpl.load_state_dict(st["adasmpl"])
+
+    def _foot_target(self) -> torch.Tensor:
+        """H^f (N, 100), or the 4 foot clearances [m] (foot centre height above the terrain under it)."""
+        from sparsewalk.algo.paper_ppo import targets_from_critic
+
+        if self.cfg.model.foot_target == "heightmap":
+            return targets_from_critic(self.obs["critic"])["hf"]
+        s = self.env.state
+        under = self.env.heightmaps[:, -100:].view(-1, 4, 25)[:, :, 12] + s.base_pos[:, 2:3]
+        return s.foot_pos[..., 2] - under
+
+    def _depth_features(self) -> torch.Tensor | None:
+        """CNN(d) per env, recomputed only for envs whose frames changed since the last step."""
+        if self.depth_shape is None:
+            return None
+        pol = self.policy
+        cnn = pol.trcr.cnn if pol.trcr is not None else pol.depth_gru.cnn
+        version = self.env.depth.version
+        changed = version != self.seen_version
+        if self.depth_feats is None:
+            self.depth_feats = torch.zeros(self.env.num_envs, cnn.out_dim)
+        if changed.any():
+            ids = changed.nonzero().squeeze(-1)
+            self.depth_feats[ids] = cnn(self.obs["depth"][ids])
+            self.seen_version = version.clone()
+        return changed
+
+    @torch.no_grad()
+    def collect(self) -> dict[str, float]:
+        from sparsewalk.algo.paper_ppo import targets_from_critic
+
+        env, pol, st, gamma = self.env, self.policy, self.storage, self.cfg.ppo.gamma
+        st.clear()
+        pol.eval()
+        env.set_iteration(self.iteration)
+        st.h0 = {k: v.clone() for k, v in self.hidden.items()}
+        env_s = 0.0
+        depth_s0 = env.depth.seconds if env.depth is not None else 0.0
+        for _ in range(self.cfg.ppo.num_steps):
+            hist, crit = self.obs["policy"], self.obs["critic"]
+            pol.prop_norm.update(hist)
+            pol.critic_norm.update(crit)
+            changed = self._depth_features()
+            foot = self._foot_target()
+            out = pol.step(hist, None, self.hidden, gt_map=targets_from_critic(crit)["hb"],
+                           use_gt=self.adasmpl.use_gt, depth_features=self.depth_feats)
+            mu = out["mean"]
+            sigma = pol.log_std.exp().expand_as(mu)
+            actions = mu + sigma * torch.randn(mu.shape, generator=self.gen)
+            logp = torch.distributions.Normal(mu, sigma).log_prob(actions).sum(-1)
+            values = pol.value(crit)
+            use_gt = self.adasmpl.use_gt.clone()
+            t_env = time.perf_counter()
+            res = env.step(actions)
+            env_s += time.perf_counter() - t_env
+            reward = self._bootstrapped_reward(res)
+            done = res.terminated | res.truncated
+            next_obs = torch.where(done[:, None], res.final_critic_obs[:, :45], res.obs["critic"][:, :45])
+            st.add(history=hist, critic_obs=crit, next_obs=next_obs, next_valid=torch.ones(env.num_envs),
+                   foot_target=foot, new_frame=changed if changed is not None else torch.zeros(env.num_envs,
+                                                                                              dtype=torch.bool),
+                   use_gt=use_gt, actions=actions, log_probs=logp, mu=mu, sigma=sigma, values=values,
+                   rewards=reward, dones=done.float())
+            if st.depth is not None:
+                st.depth[st.step - 1] = self.obs["depth"].half()
+            ended = done.nonzero().squeeze(-1)
+            self.adasmpl.episodes_ended(ended, res.episode["reward"])
+            self._record_episodes(res)
+            keep = (~done).float()[:, None]
+            self.hidden = {k: v * keep for k, v in out["state"].items()}
+            self.obs = res.obs
+        last_values = pol.value(self.obs["critic"])
+        st.advantages, st.returns = compute_gae(st.rewards, st.values, st.dones, last_values, gamma,
+                                                self.cfg.ppo.lam)
+        depth_s = (env.depth.seconds - depth_s0) if env.depth is not None else 0.0
+        return {"collect/step_reward": st.rewards.mean().item(), "adasmpl/p_smpl": self.adasmpl.p,
+                "adasmpl/gt_share": float(self.adasmpl.use_gt.float().mean()),
+                "time/env_step_s": env_s, "time/depth_s": depth_s}
+
+
+def make_trainer(cfg: Config, resume: bool = False, quiet: bool = False) -> Trainer:
+    """The trainer of the config's model kind."""
+    return (PaperTrainer if cfg.model.kind == "paper" else Trainer)(cfg, resume=resume, quiet=quiet)

@@ -1,0 +1,200 @@
+"""Single-stage training of the paper's model: PPO plus the reconstruction and estimator losses, with
+truncated BPTT over each rollout and AdaSmpl.
+
+Every minibatch (a subset of the envs, all T steps of the rollout, replayed from the recurrent state the
+rollout started with) takes one optimiser step on
+    PPO surrogate + value_coef * value - entropy_coef * entropy
+    + MSE(H^rough, H^b) + L1(H^refined, H^b)                       (T-RCr)
+    + MSE(v, v_gt) + MSE(H^b_hat, H^b) + MSE(H^f_hat, H^f or clearance) + MSE(o_t+1_hat, o_t+1)
+    + kl_weight * KL(q(z) || N(0, I))                              (I-E estimator).
+Recurrent states are zeroed after every episode end, in the rollout and in the replay alike.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import torch
+
+from sparsewalk.algo.ppo import PPO, ppo_loss
+from sparsewalk.algo.storage import StepBuffers
+from sparsewalk.config import ModelConfig, PPOConfig
+from sparsewalk.env.observations import PRIVILEGED_DIM, PROPRIO_DIM
+from sparsewalk.models.paper import HB, PaperPolicy
+from sparsewalk.sensors.heightmap import BODY_SHAPE
+
+HB_SLICE = slice(PROPRIO_DIM + PRIVILEGED_DIM, PROPRIO_DIM + PRIVILEGED_DIM + HB)
+"""Where H^b sits in the critic input [o_t, v, contacts, H^b, H^f]."""
+HF_SLICE = slice(PROPRIO_DIM + PRIVILEGED_DIM + HB, None)
+V_SLICE = slice(PROPRIO_DIM, PROPRIO_DIM + 3)
+
+
+def targets_from_critic(critic_obs: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Supervision targets from the clean critic input: H^b (.., 33, 17), H^f (.., 100), v (.., 3), o_t."""
+    return {"hb": critic_obs[..., HB_SLICE].unflatten(-1, BODY_SHAPE), "hf": critic_obs[..., HF_SLICE],
+            "v": critic_obs[..., V_SLICE], "o": critic_obs[..., :PROPRIO_DIM]}
+
+
+class AdaSmpl:
+    """p_smpl = tanh(CV(R)) over the returns R of the last ``window`` finished episodes (all terrain classes
+    together); each env draws per episode whether its policy sees the ground-truth map instead of the
+    reconstruction. Until ``window // 4`` episodes have finished, p_smpl is 1."""
+
+    def __init__(self, num_envs: int, window: int, enabled: bool, gen: torch.Generator) -> None:
+        self.enabled, self.gen = enabled, gen
+        self.returns: deque[float] = deque(maxlen=window)
+        self.use_gt = torch.ones(num_envs, dtype=torch.bool) if enabled else torch.zeros(num_envs, dtype=torch.bool)
+
+    @property
+    def p(self) -> float:
+        if not self.enabled:
+            return 0.0
+        if len(self.returns) < max(2, self.returns.maxlen // 4):
+            return 1.0
+        r = torch.tensor(list(self.returns))
+        mean = r.mean().abs().item()
+        cv = r.std().item() / mean if mean > 1e-8 else math.inf
+        return math.tanh(cv)
+
+    def episodes_ended(self, ids: torch.Tensor, returns: torch.Tensor) -> None:
+        if not self.enabled or len(ids) == 0:
+            return
+        self.returns.extend(returns.tolist())
+        self.use_gt[ids] = torch.rand(len(ids), generator=self.gen) < self.p
+
+    def state_dict(self) -> dict:
+        return {"returns": list(self.returns), "use_gt": self.use_gt.clone()}
+
+    def load_state_dict(self, st: dict) -> None:
+        self.returns.clear()
+        self.returns.extend(st["returns"])
+        self.use_gt = st["use_gt"].clone()
+
+
+class SequenceStorage(StepBuffers):
+    """(T, N, ...) buffers of one rollout plus the recurrent state it started from."""
+
+    def __init__(self, T: int, N: int, history_dim: int, critic_dim: int, depth_shape: tuple[int, ...] | None,
+                 foot_dim: int) -> None:
+        self.T, self.N = T, N
+        z = torch.zeros
+        self.history = z(T, N, history_dim)
+        self.critic_obs = z(T, N, critic_dim)
+        self.next_obs = z(T, N, PROPRIO_DIM)
+        self.next_valid = z(T, N)
+        self.foot_target = z(T, N, foot_dim)
+        self.depth = z(T, N, *depth_shape, dtype=torch.float16) if depth_shape else None
+        self.new_frame = torch.ones(T, N, dtype=torch.bool)
+        self.use_gt = torch.zeros(T, N, dtype=torch.bool)
+        self.actions = z(T, N, 12)
+        self.log_probs = z(T, N)
+        self.mu = z(T, N, 12)
+        self.sigma = z(T, N, 12)
+        self.values = z(T, N)
+        self.rewards = z(T, N)
+        self.dones = z(T, N)
+        self.advantages = z(T, N)
+        self.returns = z(T, N)
+        self.h0: dict[str, torch.Tensor] = {}
+        self.step = 0
+
+
+class PaperPPO(PPO):
+    """Owns the optimiser; :meth:`update` replays every rollout sequence from its start state."""
+
+    def __init__(self, policy: PaperPolicy, cfg: PPOConfig, model: ModelConfig) -> None:
+        super().__init__(policy, cfg)
+        self.model = model
+
+    def replay(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
+        """Run the policy over all T steps of ``envs``; returns (T, B, ...) outputs."""
+        pol = self.policy
+        h = {k: v[envs] for k, v in st.h0.items()}
+        feats = None
+        if st.depth is not None:
+            # the CNN runs once per distinct frame pair: frames change at 10 Hz, and at resets
+            cnn = pol.trcr.cnn if pol.trcr is not None else pol.depth_gru.cnn
+            new = st.new_frame[:, envs]
+            new[0] = True
+            idx = new.reshape(-1).nonzero().squeeze(-1)
+            f = cnn(st.depth[:, envs].reshape(-1, *st.depth.shape[2:])[idx].float())
+            T, B = new.shape
+            pos = torch.arange(T * B).view(T, B)
+            last = torch.where(new, pos, torch.zeros_like(pos)).cummax(0).values  # last new frame at or before t
+            rank = torch.full((T * B,), -1, dtype=torch.long)
+            rank[idx] = torch.arange(len(idx))
+            feats = f[rank[last.reshape(-1)]].view(T, B, -1)
+        outs = []
+        for t in range(st.T):
+            out = pol.step(st.history[t, envs], None, h, gt_map=targets_from_critic(st.critic_obs[t, envs])["hb"],
+                           use_gt=st.use_gt[t, envs], sample=True, gen=gen,
+                           depth_features=None if feats is None else feats[t])
+            keep = (1.0 - st.dones[t, envs])[:, None]
+            h = {k: v * keep for k, v in out["state"].items()}
+            outs.append(out)
+        stack = {"mean": torch.stack([o["mean"] for o in outs])}
+        for k in ("rough", "refined"):
+            stack[k] = torch.stack([o[k] for o in outs]) if outs[0][k] is not None else None
+        for k in outs[0]["est"]:
+            stack[k] = torch.stack([o["est"][k] for o in outs])
+        return stack
+
+    def losses(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
+        cfg, pol = self.cfg, self.policy
+        out = self.replay(st, envs, gen)
+        sel = lambda x: x[:, envs]  # noqa: E731
+        mean = out["mean"]
+        std = pol.log_std.exp().expand_as(mean)
+        dist = torch.distributions.Normal(mean, std)
+        log_probs = dist.log_prob(sel(st.actions)).sum(-1)
+        values = pol.value(sel(st.critic_obs))
+        adv = sel(st.advantages)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        ppo = ppo_loss(log_probs, sel(st.log_probs), adv, values, sel(st.values), sel(st.returns),
+                       dist.entropy().sum(-1), cfg)
+        tg = targets_from_critic(sel(st.critic_obs))
+        L: dict[str, torch.Tensor] = {"ppo": ppo.total, "surrogate": ppo.surrogate, "value": ppo.value,
+                                      "entropy": ppo.entropy}
+        if out["rough"] is not None:
+            L["rough_mse"] = (out["rough"] - tg["hb"]).square().mean()
+            if pol.trcr.use_refine:
+                L["refined_l1"] = (out["refined"] - tg["hb"]).abs().mean()
+        L["v_mse"] = (out["v"] - tg["v"]).square().mean()
+        L["hb_mse"] = (out["hb"] - tg["hb"]).square().mean()
+        L["hf_mse"] = (out["hf"] - sel(st.foot_target)).square().mean()
+        valid = sel(st.next_valid)
+        L["next_obs_mse"] = ((out["next_obs"] - sel(st.next_obs)).square().mean(-1) * valid).sum() / valid.sum().clamp(
+            min=1.0)
+        mu, logvar = out["mu"], out["logvar"]
+        L["kl"] = (-0.5 * (1 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
+        aux = [v for k, v in L.items() if k.endswith(("_mse", "_l1"))]
+        L["total"] = ppo.total + sum(aux) + self.model.kl_weight * L["kl"]
+        with torch.no_grad():
+            s_old, m_old = sel(st.sigma), sel(st.mu)
+            L["approx_kl"] = (torch.log(std / s_old) + (s_old.square() + (m_old - mean).square())
+                              / (2 * std.square()) - 0.5).sum(-1).mean()
+        return L
+
+    def update(self, st: SequenceStorage, gen: torch.Generator) -> dict[str, float]:
+        cfg = self.cfg
+        sums: dict[str, float] = {}
+        n = 0
+        per = max(1, st.N // cfg.minibatches)
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(st.N, generator=gen)
+            for i in range(cfg.minibatches):
+                envs = perm[i * per: (i + 1) * per]
+                L = self.losses(st, envs, gen)
+                self.adapt_learning_rate(L["approx_kl"])
+                self.optimizer.zero_grad()
+                L["total"].backward()
+                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+                self.optimizer.step()
+                for k, v in L.items():
+                    sums[k] = sums.get(k, 0.0) + float(v.detach())
+                n += 1
+        out = {("ppo/kl" if k == "approx_kl" else f"loss/{k}"): v / max(n, 1) for k, v in sums.items()}
+        out["ppo/learning_rate"] = self.learning_rate
+        out["ppo/action_std"] = self.policy.log_std.exp().mean().item()
+        return out

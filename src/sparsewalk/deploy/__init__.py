@@ -1,0 +1,1 @@
+"""Deployment: the exported ONNX graph and its metadata."""

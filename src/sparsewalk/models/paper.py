@@ -1,0 +1,306 @@
+"""The paper's networks (Section II, Fig. 2-3, Table 5): terrain reconstructor, I-E estimator, actor-critic.
+
+Reading of Table 5. Its CNN lists are {channels, kernels, strides, paddings}, and the kernel, stride and
+padding lists are one entry longer than the channel list. We read the extra entry as a max-pool right after
+the first convolution (it has no channels of its own), the same way in both CNNs:
+- depth encoder: conv(2->32, k7, s4, p3), ELU, max-pool(k7, s4, p3), conv(32->64, k3, s2, p1), ELU,
+  conv(64->64, k3, s2, p1), ELU; a 2 x 58 x 87 input gives 64 x 1 x 2 = 128 features;
+- map encoder: conv(1->32, k7, s2, p3), ELU, max-pool(k3, s1, p1), conv(32->64, k3, s2, p1), ELU; a 33 x 17
+  map gives 64 x 9 x 5 = 45 tokens of 64 values, one per local zone of the map.
+SA {[256, 256], 64, 1}: tokens of 64 values, one attention head, then an MLP [256, 256] on the fused vector.
+We fuse the proprioception token (z^prop projected to 64) with the 45 map tokens in one self-attention layer
+(pre-norm, residual), pool [prop token, mean of map tokens] and apply the MLP and the final linear layer L.
+
+The U-Net refine decoder (the paper's Fig. 8 is not available) is ours: 33 x 17 -> a 3 x 3 conv at C
+channels, a stride-2 conv to 2C at 17 x 9, a 3 x 3 conv at 2C, a transposed conv back to 33 x 17, a skip
+concatenation and a 3 x 3 conv at C, and a 1 x 1 conv predicting a residual that is added to the rough map.
+C = ``ModelConfig.unet_channels``, 4 by default: on the 2-core CPU host, forward + backward of 1536 maps took
+0.95 s with two convs per level at C = 8, 0.56 s with one conv at C = 8 and 0.29 s with one conv at C = 4
+(small convolutions are inefficient on CPU, and this block runs for every step of every replayed sequence).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from sparsewalk.algo.actor_critic import mlp
+from sparsewalk.config import ModelConfig
+from sparsewalk.env.observations import PROPRIO_DIM
+from sparsewalk.sensors.heightmap import BODY_SHAPE, FOOT_SHAPE
+
+HB = BODY_SHAPE[0] * BODY_SHAPE[1]
+"""561 values of H^b (33 x 17)."""
+HF = 4 * FOOT_SHAPE[0] * FOOT_SHAPE[1]
+"""100 values of H^f (4 feet x 5 x 5)."""
+HIDDEN = 128
+"""GRU width of both recurrent encoders (Table 5: GRU {1, 128})."""
+TOKEN = 64
+
+
+def conv_out(n: int, k: int, s: int, p: int) -> int:
+    return (n + 2 * p - k) // s + 1
+
+
+class DepthCNN(nn.Module):
+    """(B, 2, H, W) depth frames -> (B, out_dim) features (Table 5 depth CNN, read as in the module doc)."""
+
+    def __init__(self, frames: int = 2, height: int = 58, width: int = 87) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Conv2d(frames, 32, 7, 4, 3), nn.ELU(), nn.MaxPool2d(7, 4, 3),
+            nn.Conv2d(32, 64, 3, 2, 1), nn.ELU(), nn.Conv2d(64, 64, 3, 2, 1), nn.ELU(), nn.Flatten())
+        h, w = height, width
+        for k, s, p in ((7, 4, 3), (7, 4, 3), (3, 2, 1), (3, 2, 1)):
+            h, w = conv_out(h, k, s, p), conv_out(w, k, s, p)
+        self.out_dim = 64 * h * w
+
+    def forward(self, depth: torch.Tensor) -> torch.Tensor:
+        return self.net(depth)
+
+
+class UNetRefine(nn.Module):
+    """(B, 33, 17) rough map -> (B, 33, 17) refined map (a residual on the rough map)."""
+
+    def __init__(self, channels: int = 8) -> None:
+        super().__init__()
+        c = channels
+
+        def block(i: int, o: int) -> nn.Sequential:
+            return nn.Sequential(nn.Conv2d(i, o, 3, 1, 1), nn.ELU())
+
+        self.enc = block(1, c)
+        self.down = nn.Sequential(nn.Conv2d(c, 2 * c, 3, 2, 1), nn.ELU())
+        self.mid = block(2 * c, 2 * c)
+        self.up = nn.ConvTranspose2d(2 * c, c, 3, 2, 1)
+        self.dec = block(2 * c, c)
+        self.head = nn.Conv2d(c, 1, 1)
+
+    def forward(self, rough: torch.Tensor) -> torch.Tensor:
+        x = rough[:, None]
+        e = self.enc(x)
+        m = self.mid(self.down(e))
+        u = self.up(m, output_size=e.shape[-2:])
+        return rough + self.head(self.dec(torch.cat([u, e], 1)))[:, 0]
+
+
+class Recurrent(nn.Module):
+    """One GRU step (1 layer) or, for the w/o-GRU ablation, an MLP of the same width with no memory.
+
+    forward(x (B, in), h (B, 128)) -> (y (B, 128), h' (B, 128)); the MLP returns h' = y and ignores h."""
+
+    def __init__(self, in_dim: int, gru: bool = True) -> None:
+        super().__init__()
+        self.gru = gru
+        self.cell = nn.GRUCell(in_dim, HIDDEN) if gru else nn.Sequential(nn.Linear(in_dim, HIDDEN), nn.ELU())
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        y = self.cell(x, h) if self.gru else self.cell(x)
+        return y, y
+
+
+class TerrainReconstructor(nn.Module):
+    """T-RCr: z^depth = GRU([MLP(z^prop), CNN(d)]), H^rough = MLP(z^depth), H^refined = UNet(H^rough).
+
+    forward(depth (B, 2, H, W), z_prop (B, 128), h (B, 128)) -> rough (B, 33, 17), refined (B, 33, 17),
+    h' (B, 128). ``depth_features`` may pass CNN(d) computed beforehand (frames repeat between 10 Hz
+    updates)."""
+
+    def __init__(self, cfg: ModelConfig, frames: int, height: int, width: int) -> None:
+        super().__init__()
+        self.use_prop, self.use_refine = cfg.trcr_proprio, cfg.refine
+        self.cnn = DepthCNN(frames, height, width)
+        self.prop_mlp = mlp(HIDDEN, (64,), 64) if self.use_prop else None
+        self.memory = Recurrent(self.cnn.out_dim + (64 if self.use_prop else 0), cfg.trcr_memory == "gru")
+        self.rough = mlp(HIDDEN, (128, 256), HB)
+        self.refine = UNetRefine(cfg.unet_channels) if self.use_refine else None
+
+    def forward(self, depth: torch.Tensor, z_prop: torch.Tensor, h: torch.Tensor,
+                depth_features: torch.Tensor | None = None):
+        f = self.cnn(depth) if depth_features is None else depth_features
+        if self.use_prop:
+            f = torch.cat([nn.functional.elu(self.prop_mlp(z_prop)), f], -1)
+        z, h = self.memory(f, h)
+        rough = self.rough(z).view(-1, *BODY_SHAPE)
+        refined = self.refine(rough) if self.use_refine else rough
+        return rough, refined, h
+
+
+class DepthGRU(nn.Module):
+    """w/o T-RCr: the depth frames through the same CNN and a GRU, no reconstruction (a 2D-GRU encoding).
+
+    forward(depth (B, 2, H, W), h (B, 128)) -> (z (B, 128), h')."""
+
+    def __init__(self, frames: int, height: int, width: int) -> None:
+        super().__init__()
+        self.cnn = DepthCNN(frames, height, width)
+        self.memory = Recurrent(self.cnn.out_dim, True)
+
+    def forward(self, depth: torch.Tensor, h: torch.Tensor, depth_features: torch.Tensor | None = None):
+        return self.memory(self.cnn(depth) if depth_features is None else depth_features, h)
+
+
+class MapEncoder(nn.Module):
+    """(B, 33, 17) map -> (B, 45, 64) tokens (Table 5 map CNN, read as in the module doc)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.net = nn.Sequential(nn.Conv2d(1, 32, 7, 2, 3), nn.ELU(), nn.MaxPool2d(3, 1, 1),
+                                 nn.Conv2d(32, 64, 3, 2, 1), nn.ELU())
+
+    def forward(self, hmap: torch.Tensor) -> torch.Tensor:
+        return self.net(hmap[:, None]).flatten(2).transpose(1, 2)
+
+
+class Fusion(nn.Module):
+    """z^tf = L(SA(z^prop, z^map)): one pre-norm self-attention layer (1 head, 64-wide tokens) over the
+    proprioception token and the map tokens, pooled, then MLP [256, 256] and a linear layer.
+
+    forward(z_prop (B, 128), tokens (B, T >= 1, 64)) -> (B, 128)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.prop_token = nn.Linear(HIDDEN, TOKEN)
+        self.norm = nn.LayerNorm(TOKEN)
+        self.attn = nn.MultiheadAttention(TOKEN, 1, batch_first=True)
+        self.mlp = mlp(2 * TOKEN, (256,), 256)
+        self.out = nn.Linear(256, HIDDEN)
+
+    def forward(self, z_prop: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([self.prop_token(z_prop)[:, None], tokens], 1)
+        n = self.norm(x)
+        x = x + self.attn(n, n, n, need_weights=False)[0]
+        pooled = torch.cat([x[:, 0], x[:, 1:].mean(1)], -1)
+        return self.out(nn.functional.elu(self.mlp(pooled)))
+
+
+class IEEstimator(nn.Module):
+    """Implicit-explicit estimator.
+
+    z^prop = GRU(MLP(o^H1)); z^tf = L(SA(z^prop, CNN(H^map))); z = reparam(L(z^tf)); v = L(z^tf);
+    z^b = L(z^tf), H^b = MLP(z^b); z^f = L(z^tf), H^f = MLP(z^f); o_{t+1} = MLP([z, v, z^f, z^b]).
+    ``encode_prop`` and ``estimate`` split one step so that T-RCr can use z^prop in between.
+    """
+
+    def __init__(self, cfg: ModelConfig, history: int, use_map: bool, extra_dim: int = 0) -> None:
+        super().__init__()
+        L = cfg.latent_dim
+        self.latent = L
+        self.prop_mlp = mlp(history * PROPRIO_DIM, (256,), 128)
+        self.prop_gru = Recurrent(128, True)
+        self.map_encoder = MapEncoder() if use_map else None
+        self.extra = nn.Linear(extra_dim, TOKEN) if extra_dim else None  # w/o T-RCr: the depth GRU as a token
+        self.fusion = Fusion()
+        self.z_head = nn.Linear(HIDDEN, 2 * L)
+        self.v_head = nn.Linear(HIDDEN, 3)
+        self.zb_head = nn.Linear(HIDDEN, L)
+        self.zf_head = nn.Linear(HIDDEN, L)
+        self.hb_dec = mlp(L, (64, 128), HB)
+        self.hf_dec = mlp(L, (64, 128), HF if cfg.foot_target == "heightmap" else 4)
+        self.next_obs = mlp(3 * L + 3, (64, 128), PROPRIO_DIM)
+
+    def encode_prop(self, history: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """history (B, H1*45), h (B, 128) -> z^prop (B, 128), h'."""
+        return self.prop_gru(nn.functional.elu(self.prop_mlp(history)), h)
+
+    def estimate(self, z_prop: torch.Tensor, hmap: torch.Tensor | None, extra: torch.Tensor | None = None,
+                 sample: bool = False, gen: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """z_prop (B, 128), hmap (B, 33, 17) -> the estimates; ``sample`` draws z by reparameterisation
+        (training), else z is the mean."""
+        tokens = self.map_encoder(hmap) if self.map_encoder is not None else None
+        if self.extra is not None:
+            e = self.extra(extra)[:, None]
+            tokens = e if tokens is None else torch.cat([tokens, e], 1)
+        zt = self.fusion(z_prop, tokens)
+        mu, logvar = self.z_head(zt).chunk(2, -1)
+        logvar = logvar.clamp(-10.0, 4.0)
+        z = mu + torch.randn(mu.shape, generator=gen) * (0.5 * logvar).exp() if sample else mu
+        v, zb, zf = self.v_head(zt), self.zb_head(zt), self.zf_head(zt)
+        return {"z": z, "mu": mu, "logvar": logvar, "v": v, "zb": zb, "zf": zf,
+                "hb": self.hb_dec(zb).view(-1, *BODY_SHAPE), "hf": self.hf_dec(zf),
+                "next_obs": self.next_obs(torch.cat([z, v, zf, zb], -1))}
+
+
+class PaperPolicy(nn.Module):
+    """The whole deployable model plus the critic.
+
+    One control step (:meth:`step`): z^prop from the proprioceptive history; T-RCr turns the depth frames and
+    z^prop into H^rough and H^refined; the estimator encodes H^map (H^refined, or the ground truth where
+    ``use_gt`` says so: AdaSmpl and HMap GT) with z^prop; the actor maps [o_t, z, v, z^f, z^b] (o_t normalised,
+    z at its mean) to the action mean. Recurrent state: {'prop': (B, 128), 'trcr': (B, 128)}.
+    """
+
+    def __init__(self, cfg: ModelConfig, history: int, critic_dim: int, depth_shape: tuple[int, int, int],
+                 actor_hidden: tuple[int, ...] = (512, 256, 128), critic_hidden: tuple[int, ...] = (512, 256, 128),
+                 init_noise_std: float = 1.0) -> None:
+        super().__init__()
+        from sparsewalk.algo.normalizer import RunningNorm
+
+        self.cfg, self.history = cfg, history
+        frames, height, width = depth_shape
+        self.source = cfg.map_source
+        self.trcr = TerrainReconstructor(cfg, frames, height, width) if self.source == "reconstruction" else None
+        self.depth_gru = DepthGRU(frames, height, width) if self.source == "depth_gru" else None
+        self.estimator = IEEstimator(cfg, history, use_map=self.source != "depth_gru",
+                                     extra_dim=HIDDEN if self.source == "depth_gru" else 0)
+        self.prop_norm = RunningNorm(history * PROPRIO_DIM)
+        self.critic_norm = RunningNorm(critic_dim)
+        self.actor = mlp(PROPRIO_DIM + 3 * cfg.latent_dim + 3, actor_hidden, 12)
+        self.critic = mlp(critic_dim, critic_hidden, 1)
+        self.log_std = nn.Parameter(torch.full((12,), float(torch.log(torch.tensor(init_noise_std)))))
+
+    def initial_state(self, batch: int) -> dict[str, torch.Tensor]:
+        return {"prop": torch.zeros(batch, HIDDEN), "trcr": torch.zeros(batch, HIDDEN)}
+
+    def step(self, history: torch.Tensor, depth: torch.Tensor | None, state: dict[str, torch.Tensor],
+             gt_map: torch.Tensor | None = None, use_gt: torch.Tensor | None = None, sample: bool = False,
+             gen: torch.Generator | None = None, depth_features: torch.Tensor | None = None) -> dict:
+        """history (B, H1*45) raw (unnormalised) o^H1; depth (B, 2, H, W); gt_map (B, 33, 17); use_gt (B,)
+        bool -> {'mean' (B, 12), 'rough', 'refined' (B, 33, 17) or None, 'est' (estimates), 'state'}."""
+        x = self.prop_norm(history)
+        z_prop, h_prop = self.estimator.encode_prop(x, state["prop"])
+        rough = refined = extra = None
+        h_trcr = state["trcr"]
+        if self.trcr is not None:
+            rough, refined, h_trcr = self.trcr(depth, z_prop, h_trcr, depth_features)
+            hmap = refined
+            if use_gt is not None and gt_map is not None:
+                hmap = torch.where(use_gt[:, None, None], gt_map, refined)
+        elif self.depth_gru is not None:
+            extra, h_trcr = self.depth_gru(depth, h_trcr, depth_features)
+            hmap = None
+        else:
+            hmap = gt_map
+        est = self.estimator.estimate(z_prop, hmap, extra, sample=sample, gen=gen)
+        # the actor sees the latent's mean (a sampled z would make PPO's ratios noisy); the sample feeds o_t+1
+        mean = self.actor(torch.cat([x[:, -PROPRIO_DIM:], est["mu"], est["v"], est["zf"], est["zb"]], -1))
+        return {"mean": mean, "rough": rough, "refined": refined, "est": est,
+                "state": {"prop": h_prop, "trcr": h_trcr}}
+
+    def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(self.critic_norm(critic_obs)).squeeze(-1)
+
+    def modules_by_block(self) -> dict[str, nn.Module]:
+        """The blocks of Table 5 (for ``sparsewalk info``)."""
+        blocks: dict[str, nn.Module] = {}
+        if self.trcr is not None:
+            t = self.trcr
+            blocks |= {"T-RCr depth CNN": t.cnn, "T-RCr memory (GRU)" if t.memory.gru else "T-RCr memory (MLP)":
+                       t.memory, "T-RCr rough decoder": t.rough}
+            if t.prop_mlp is not None:
+                blocks["T-RCr proprioception MLP"] = t.prop_mlp
+            if t.refine is not None:
+                blocks["T-RCr U-Net refine"] = t.refine
+        if self.depth_gru is not None:
+            blocks["depth CNN + 2D-GRU (w/o T-RCr)"] = self.depth_gru
+        e = self.estimator
+        blocks["I-E proprioception encoder (MLP + GRU)"] = nn.ModuleList([e.prop_mlp, e.prop_gru])
+        if e.map_encoder is not None:
+            blocks["I-E map encoder (CNN)"] = e.map_encoder
+        blocks["I-E fusion (self-attention + MLP + L)"] = e.fusion if e.extra is None else nn.ModuleList(
+            [e.fusion, e.extra])
+        blocks["I-E heads (z, v, z^b, z^f, H^b, H^f, o_t+1)"] = nn.ModuleList(
+            [e.z_head, e.v_head, e.zb_head, e.zf_head, e.hb_dec, e.hf_dec, e.next_obs])
+        blocks["actor MLP"] = self.actor
+        blocks["critic MLP"] = self.critic
+        return blocks

@@ -1,0 +1,85 @@
+"""ONNX export of the deployable graph: names, metadata, parity with torch, and the tick benchmark."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from sparsewalk.config import get_preset
+
+
+@pytest.fixture(scope="module")
+def paper_checkpoint(tmp_path_factory):
+    from sparsewalk.train.trainer import make_trainer
+
+    d = tmp_path_factory.mktemp("paper")
+    cfg = get_preset("proposed")
+    e = cfg.env
+    cfg = dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, nthread=1),
+        env=dataclasses.replace(e, num_envs=4, terrain="gaps", curriculum=dataclasses.replace(e.curriculum, variants=1)),
+        ppo=dataclasses.replace(cfg.ppo, num_steps=4, minibatches=2, epochs=1),
+        train=dataclasses.replace(cfg.train, run_dir=str(d), max_iterations=1))
+    t = make_trainer(cfg, quiet=True)
+    t.train_iteration()  # trained weights, not the initialisation
+    t.save()
+    t.env.close()
+    return str(d / "policy.pt")
+
+
+def test_paper_graph_matches_torch_and_carries_its_metadata(paper_checkpoint, tmp_path, capsys):
+    import onnxruntime as ort
+
+    from sparsewalk.cli import main
+    from sparsewalk.deploy.export import max_abs_difference, read_metadata
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.robots import lite3
+
+    out = tmp_path / "policy.onnx"
+    assert main(["export", "--checkpoint", paper_checkpoint, "--out", str(out)]) == 0
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    assert [i.name for i in sess.get_inputs()] == ["depth", "history", "h_prop", "h_trcr"]
+    assert [o.name for o in sess.get_outputs()] == ["joint_targets", "heightmap", "h_prop_out", "h_trcr_out"]
+    policy, cfg, _ = load_policy(paper_checkpoint)
+    assert max_abs_difference(policy, cfg, out, batch=3, steps=6) <= 1e-4
+    meta = read_metadata(out)
+    assert meta["joint_names"] == list(lite3.JOINT_NAMES)
+    assert meta["default_pose"] == pytest.approx(list(lite3.DEFAULT_POSE))
+    assert meta["kp"] == lite3.KP and meta["action_scale"] == lite3.ACTION_SCALE and meta["control_hz"] == 50.0
+    assert meta["depth"]["height"] == 58 and meta["depth"]["rate_hz"] == 10.0 and meta["depth"]["near"] == 0.2
+    assert len(meta["proprio_scales"]) == 45
+    # a zero state and an all-zero input give the default pose plus the scaled action of the torch policy
+    feeds = {"depth": np.zeros((1, 2, 58, 87), np.float32), "history": np.zeros((1, 450), np.float32),
+             "h_prop": np.zeros((1, 128), np.float32), "h_trcr": np.zeros((1, 128), np.float32)}
+    targets = sess.run(["joint_targets"], feeds)[0]
+    with torch.no_grad():
+        out_t = policy.step(torch.zeros(1, 450), torch.zeros(1, 2, 58, 87), policy.initial_state(1))
+    expected = np.asarray(lite3.DEFAULT_POSE) + lite3.ACTION_SCALE * out_t["mean"].numpy()
+    np.testing.assert_allclose(targets, expected, atol=1e-4)
+
+
+def test_mlp_graph_and_bad_export_requests(tiny_run_policy, tmp_path, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.deploy.export import max_abs_difference
+    from sparsewalk.eval.policy_io import load_policy
+
+    out = tmp_path / "blind.onnx"
+    assert main(["export", "--checkpoint", tiny_run_policy, "--out", str(out)]) == 0
+    policy, cfg, _ = load_policy(tiny_run_policy)
+    assert max_abs_difference(policy, cfg, out) <= 1e-4
+    capsys.readouterr()
+    assert main(["export", "--checkpoint", tiny_run_policy, "--out", str(tmp_path / "x.pt")]) == 2
+    assert "ending in .onnx" in capsys.readouterr().err
+
+
+def test_bench_policy_prints_the_tick_line(paper_checkpoint, tmp_path, capsys):
+    from sparsewalk.cli import main
+
+    out = tmp_path / "p.onnx"
+    assert main(["export", "--checkpoint", paper_checkpoint, "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["bench", "policy", "--onnx", str(out), "--ticks", "50"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    med, p99 = (float(x.split("=")[1]) for x in last.split())
+    assert last.startswith("median_ms=") and 0 < med <= p99

@@ -1,0 +1,220 @@
+"""The paper's model: module shapes, ablation presets, recurrent resets, AdaSmpl, single-stage training."""
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from sparsewalk.config import ConfigError, ModelConfig, get_preset
+from sparsewalk.models.paper import DepthCNN, MapEncoder, PaperPolicy, UNetRefine
+from sparsewalk.train.checkpoint import config_diff
+
+ABLATION_DIFFS = {
+    "no_adasmpl": ["model.adasmpl"],
+    "no_ftedge": ["env.rewards.feet_edge"],
+    "no_terprog": ["env.curriculum.progressive"],
+    "no_trcr": ["model.map_source"],
+    "no_prop": ["model.trcr_proprio"],
+    "no_gru": ["model.trcr_memory"],
+    "no_refine": ["model.refine"],
+    "no_hf": ["model.foot_target"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(ABLATION_DIFFS))
+def test_each_ablation_differs_from_proposed_only_in_its_name(name):
+    diffs = config_diff(get_preset("proposed"), get_preset(name), ignore=("preset", "train.run_dir"))
+    assert sorted(d.split(":")[0] for d in diffs) == ABLATION_DIFFS[name]
+
+
+def test_table5_cnn_shapes():
+    assert DepthCNN(2, 58, 87)(torch.zeros(3, 2, 58, 87)).shape == (3, 128)
+    assert DepthCNN().out_dim == 128
+    assert MapEncoder()(torch.zeros(3, 33, 17)).shape == (3, 45, 64)  # 45 tokens, one per local zone
+    u = UNetRefine(8)
+    x = torch.randn(3, 33, 17)
+    assert u(x).shape == (3, 33, 17)
+
+
+def make_policy(**kw):
+    torch.manual_seed(0)
+    return PaperPolicy(ModelConfig(kind="paper", **kw), 10, 713, (2, 58, 87))
+
+
+def test_step_shapes_for_every_variant():
+    B = 4
+    for kw, refined in [({}, True), ({"map_source": "ground_truth"}, False), ({"map_source": "depth_gru"}, False),
+                        ({"refine": False}, True), ({"foot_target": "clearance"}, True)]:
+        pol = make_policy(**kw)
+        out = pol.step(torch.randn(B, 450), torch.rand(B, 2, 58, 87) - 0.5, pol.initial_state(B),
+                       gt_map=torch.randn(B, 33, 17), use_gt=torch.zeros(B, dtype=torch.bool))
+        assert out["mean"].shape == (B, 12)
+        assert (out["refined"] is not None) == refined
+        assert out["est"]["hf"].shape == (B, 4 if kw.get("foot_target") == "clearance" else 100)
+        assert out["est"]["next_obs"].shape == (B, 45) and out["est"]["v"].shape == (B, 3)
+        assert out["state"]["prop"].shape == (B, 128) and out["state"]["trcr"].shape == (B, 128)
+
+
+def test_ground_truth_map_replaces_the_reconstruction_where_asked():
+    pol = make_policy()
+    B = 4
+    args = (torch.randn(B, 450), torch.rand(B, 2, 58, 87) - 0.5, pol.initial_state(B))
+    gt = torch.randn(B, 33, 17)
+    recon = pol.step(*args, gt_map=gt, use_gt=torch.zeros(B, dtype=torch.bool))["mean"]
+    truth = pol.step(*args, gt_map=gt, use_gt=torch.ones(B, dtype=torch.bool))["mean"]
+    mixed = pol.step(*args, gt_map=gt, use_gt=torch.tensor([True, False, True, False]))["mean"]
+    torch.testing.assert_close(mixed[[0, 2]], truth[[0, 2]])
+    torch.testing.assert_close(mixed[[1, 3]], recon[[1, 3]])
+    assert not torch.allclose(recon, truth)
+
+
+def _storage(T, N, dones):
+    from sparsewalk.algo.paper_ppo import SequenceStorage
+
+    st = SequenceStorage(T, N, 450, 713, (2, 58, 87), 100)
+    g = torch.Generator().manual_seed(0)
+    st.history = torch.randn(T, N, 450, generator=g)
+    st.critic_obs = torch.randn(T, N, 713, generator=g)
+    st.depth = (torch.rand(T, N, 2, 58, 87, generator=g) - 0.5).half()
+    st.new_frame = torch.rand(T, N, generator=g) < 0.3
+    st.dones = dones
+    st.h0 = {"prop": torch.randn(N, 128, generator=g), "trcr": torch.randn(N, 128, generator=g)}
+    return st
+
+
+def test_recurrent_state_resets_at_episode_ends_in_the_replay():
+    from sparsewalk.algo.paper_ppo import PaperPPO
+
+    pol = make_policy()
+    pol.eval()
+    T, N = 6, 3
+    dones = torch.zeros(T, N)
+    dones[2, 0] = 1.0  # env 0's episode ends at step 2: step 3 starts from a zero state
+    st = _storage(T, N, dones)
+    st.new_frame[3] = True  # a reset brings a fresh frame
+    ppo = PaperPPO(pol, get_preset("proposed").ppo, pol.cfg)
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        full = ppo.replay(st, torch.arange(N), g)
+        tail = _storage(T - 3, N, dones[3:])
+        for k in ("history", "critic_obs", "depth", "new_frame"):
+            setattr(tail, k, getattr(st, k)[3:].clone())
+        tail.h0 = {"prop": torch.zeros(N, 128), "trcr": torch.zeros(N, 128)}
+        fresh = ppo.replay(tail, torch.arange(N), g)
+    for k in ("mean", "refined"):
+        torch.testing.assert_close(full[k][3:, 0], fresh[k][:, 0], rtol=1e-5, atol=1e-5)
+        assert not torch.allclose(full[k][3:, 1], fresh[k][:, 1], atol=1e-4)  # env 1 kept its memory
+
+
+def test_cached_depth_features_equal_running_the_cnn_on_every_frame():
+    from sparsewalk.algo.paper_ppo import PaperPPO
+
+    pol = make_policy()
+    T, N = 5, 2
+    st = _storage(T, N, torch.zeros(T, N))
+    # frames only change where new_frame says so
+    for t in range(1, T):
+        keep = ~st.new_frame[t]
+        st.depth[t, keep] = st.depth[t - 1, keep]
+    ppo = PaperPPO(pol, get_preset("proposed").ppo, pol.cfg)
+    with torch.no_grad():
+        cached = ppo.replay(st, torch.arange(N), torch.Generator().manual_seed(0))["mean"]
+        h = {k: v.clone() for k, v in st.h0.items()}
+        direct = []
+        for t in range(T):
+            out = pol.step(st.history[t], st.depth[t].float(), h, gt_map=st.critic_obs[t, :, 52:613].view(N, 33, 17),
+                           use_gt=st.use_gt[t])
+            h = out["state"]
+            direct.append(out["mean"])
+    torch.testing.assert_close(cached, torch.stack(direct), rtol=1e-5, atol=1e-5)
+
+
+def test_adasmpl_probability_is_tanh_of_the_coefficient_of_variation():
+    from sparsewalk.algo.paper_ppo import AdaSmpl
+
+    a = AdaSmpl(1000, window=8, enabled=True, gen=torch.Generator().manual_seed(0))
+    assert a.p == 1.0  # too few episodes yet
+    r = torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0])
+    a.episodes_ended(torch.arange(8), r)
+    assert a.p == pytest.approx(math.tanh(r.std().item() / r.mean().item()))
+    a.episodes_ended(torch.arange(1000), torch.full((1000,), 5.0))  # window now all equal: CV 0
+    assert a.p == 0.0
+    a2 = AdaSmpl(4000, window=8, enabled=True, gen=torch.Generator().manual_seed(0))
+    a2.episodes_ended(torch.arange(8), r)
+    a2.episodes_ended(torch.arange(4000), r.repeat(500))
+    assert a2.use_gt.float().mean().item() == pytest.approx(a2.p, abs=0.03)
+    off = AdaSmpl(10, 8, enabled=False, gen=torch.Generator())
+    assert off.p == 0.0 and not off.use_gt.any()
+
+
+def test_paper_configs_are_checked():
+    base = get_preset("proposed")
+    with pytest.raises(ConfigError, match="privileged_heightmaps"):
+        dataclasses.replace(base, env=dataclasses.replace(base.env, privileged_heightmaps=False))
+    with pytest.raises(ConfigError, match="depth.enabled"):
+        dataclasses.replace(base, env=dataclasses.replace(base.env, depth=dataclasses.replace(base.env.depth,
+                                                                                              enabled=False)))
+
+
+@pytest.fixture
+def tiny_paper(tmp_path):
+    cfg = get_preset("proposed")
+    e = cfg.env
+    return dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, nthread=2),
+        env=dataclasses.replace(e, num_envs=6, terrain="stepping_stones",
+                                curriculum=dataclasses.replace(e.curriculum, variants=1, max_init_level=1)),
+        ppo=dataclasses.replace(cfg.ppo, num_steps=6, minibatches=2, epochs=1, actor_hidden=(32,),
+                                critic_hidden=(32,)),
+        model=dataclasses.replace(cfg.model, adasmpl_window=4),
+        train=dataclasses.replace(cfg.train, run_dir=str(tmp_path), max_iterations=2, save_interval=1))
+
+
+def test_single_stage_training_updates_every_block_and_resumes_exactly(tiny_paper):
+    from sparsewalk.train.trainer import make_trainer
+
+    a = make_trainer(tiny_paper, quiet=True)
+    before = {k: v.clone() for k, v in a.policy.state_dict().items()}
+    stats = a.train_iteration()
+    for k in ("loss/rough_mse", "loss/refined_l1", "loss/v_mse", "loss/hb_mse", "loss/hf_mse", "loss/next_obs_mse",
+              "loss/kl", "adasmpl/p_smpl"):
+        assert k in stats and math.isfinite(stats[k]), k
+    for block, mod in a.policy.modules_by_block().items():
+        changed = any(not torch.equal(p, before[n]) for n, p in a.policy.named_parameters()
+                      if any(p is q for q in mod.parameters()))
+        assert changed, f"{block} did not train"
+    a.save()
+    a.train_iteration()
+    straight = {k: v.clone() for k, v in a.policy.state_dict().items()}
+    a.env.close()
+    b = make_trainer(tiny_paper, resume=True, quiet=True)
+    b.train_iteration()
+    for k, v in b.policy.state_dict().items():
+        torch.testing.assert_close(v, straight[k], rtol=0, atol=0, msg=k)
+    b.env.close()
+
+
+def test_eval_of_a_paper_checkpoint_reports_mae(tiny_paper, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.train.trainer import make_trainer
+
+    t = make_trainer(tiny_paper, quiet=True)
+    t.save()
+    t.env.close()
+    ck = f"{tiny_paper.train.run_dir}/policy.pt"
+    assert main(["eval", "--checkpoint", ck, "--terrain", "gaps", "--level", "0", "--robots", "4", "--tiles", "1",
+                 "--quiet"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("success_rate=") and " mae_cm=" in last
+    assert float(last.split("mae_cm=")[1]) > 0
+
+
+def test_info_prints_every_block(capsys):
+    from sparsewalk.cli import main
+
+    assert main(["info", "--preset", "proposed"]) == 0
+    out = capsys.readouterr().out
+    for block in ("T-RCr depth CNN", "T-RCr U-Net refine", "I-E map encoder", "I-E fusion", "actor MLP"):
+        assert block in out
+    assert int(out.strip().splitlines()[-1].split("=")[1]) > 1_000_000
