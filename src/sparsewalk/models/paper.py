@@ -17,6 +17,8 @@ concatenation and a 3 x 3 conv at C, and a 1 x 1 conv predicting a residual that
 C = ``ModelConfig.unet_channels``, 4 by default: on the 2-core CPU host, forward + backward of 1536 maps took
 0.95 s with two convs per level at C = 8, 0.56 s with one conv at C = 8 and 0.29 s with one conv at C = 4
 (small convolutions are inefficient on CPU, and this block runs for every step of every replayed sequence).
+All convolutional blocks keep their weights and activations channels-last, which oneDNN runs about 1.8x
+faster here (map encoder forward + backward at batch 1536: 583 ms -> 317 ms).
 """
 
 from __future__ import annotations
@@ -54,9 +56,10 @@ class DepthCNN(nn.Module):
         for k, s, p in ((7, 4, 3), (7, 4, 3), (3, 2, 1), (3, 2, 1)):
             h, w = conv_out(h, k, s, p), conv_out(w, k, s, p)
         self.out_dim = 64 * h * w
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
-        return self.net(depth)
+        return self.net(depth.contiguous(memory_format=torch.channels_last))
 
 
 class UNetRefine(nn.Module):
@@ -75,9 +78,10 @@ class UNetRefine(nn.Module):
         self.up = nn.ConvTranspose2d(2 * c, c, 3, 2, 1)
         self.dec = block(2 * c, c)
         self.head = nn.Conv2d(c, 1, 1)
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, rough: torch.Tensor) -> torch.Tensor:
-        x = rough[:, None]
+        x = rough[:, None].contiguous(memory_format=torch.channels_last)
         e = self.enc(x)
         m = self.mid(self.down(e))
         u = self.up(m, output_size=e.shape[-2:])
@@ -147,9 +151,11 @@ class MapEncoder(nn.Module):
         super().__init__()
         self.net = nn.Sequential(nn.Conv2d(1, 32, 7, 2, 3), nn.ELU(), nn.MaxPool2d(3, 1, 1),
                                  nn.Conv2d(32, 64, 3, 2, 1), nn.ELU())
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, hmap: torch.Tensor) -> torch.Tensor:
-        return self.net(hmap[:, None]).flatten(2).transpose(1, 2)
+        x = self.net(hmap[:, None].contiguous(memory_format=torch.channels_last))
+        return x.flatten(2).transpose(1, 2)
 
 
 class Fusion(nn.Module):
@@ -162,14 +168,16 @@ class Fusion(nn.Module):
         super().__init__()
         self.prop_token = nn.Linear(HIDDEN, TOKEN)
         self.norm = nn.LayerNorm(TOKEN)
-        self.attn = nn.MultiheadAttention(TOKEN, 1, batch_first=True)
+        self.qkv = nn.Linear(TOKEN, 3 * TOKEN)
+        self.attn_out = nn.Linear(TOKEN, TOKEN)
         self.mlp = mlp(2 * TOKEN, (256,), 256)
         self.out = nn.Linear(256, HIDDEN)
 
     def forward(self, z_prop: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
         x = torch.cat([self.prop_token(z_prop)[:, None], tokens], 1)
-        n = self.norm(x)
-        x = x + self.attn(n, n, n, need_weights=False)[0]
+        # single-head scaled dot-product attention (1.5x faster on CPU than nn.MultiheadAttention here)
+        q, k, v = self.qkv(self.norm(x))[:, None].chunk(3, -1)
+        x = x + self.attn_out(nn.functional.scaled_dot_product_attention(q, k, v)[:, 0])
         pooled = torch.cat([x[:, 0], x[:, 1:].mean(1)], -1)
         return self.out(nn.functional.elu(self.mlp(pooled)))
 
