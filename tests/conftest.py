@@ -37,3 +37,26 @@ def tiny_run_policy(tiny_cfg, tmp_path):
     t.save()
     t.env.close()
     return str(tmp_path / "policy.pt")
+
+
+@pytest.fixture(scope="session")
+def paper_checkpoint(tmp_path_factory):
+    """policy.pt of a tiny `proposed` run after one training iteration (trained weights, not the init)."""
+    import dataclasses
+
+    from sparsewalk.config import get_preset
+    from sparsewalk.train.trainer import make_trainer
+
+    d = tmp_path_factory.mktemp("paper")
+    cfg = get_preset("proposed")
+    e = cfg.env
+    cfg = dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, nthread=1),
+        env=dataclasses.replace(e, num_envs=4, terrain="gaps", curriculum=dataclasses.replace(e.curriculum, variants=1)),
+        ppo=dataclasses.replace(cfg.ppo, num_steps=4, minibatches=2, epochs=1),
+        train=dataclasses.replace(cfg.train, run_dir=str(d), max_iterations=1))
+    t = make_trainer(cfg, quiet=True)
+    t.train_iteration()
+    t.save()
+    t.env.close()
+    return str(d / "policy.pt")

@@ -1,31 +1,9 @@
 """ONNX export of the deployable graph: names, metadata, parity with torch, and the tick benchmark."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
 
-from sparsewalk.config import get_preset
-
-
-@pytest.fixture(scope="module")
-def paper_checkpoint(tmp_path_factory):
-    from sparsewalk.train.trainer import make_trainer
-
-    d = tmp_path_factory.mktemp("paper")
-    cfg = get_preset("proposed")
-    e = cfg.env
-    cfg = dataclasses.replace(
-        cfg, sim=dataclasses.replace(cfg.sim, nthread=1),
-        env=dataclasses.replace(e, num_envs=4, terrain="gaps", curriculum=dataclasses.replace(e.curriculum, variants=1)),
-        ppo=dataclasses.replace(cfg.ppo, num_steps=4, minibatches=2, epochs=1),
-        train=dataclasses.replace(cfg.train, run_dir=str(d), max_iterations=1))
-    t = make_trainer(cfg, quiet=True)
-    t.train_iteration()  # trained weights, not the initialisation
-    t.save()
-    t.env.close()
-    return str(d / "policy.pt")
 
 
 def test_paper_graph_matches_torch_and_carries_its_metadata(paper_checkpoint, tmp_path, capsys):

@@ -140,3 +140,85 @@ def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
     return {"train_env_steps_per_s": n / (collect + update), "collect_s": collect, "update_s": update,
             "env_step_s": env_s, "depth_s": depth_s, "policy_s": collect - env_s if env_s else collect,
             "steps_per_iteration": n, "iterations": iterations}
+
+
+class _SyntheticRobot:
+    """Constant proprioception and a new 848 x 480 depth frame every 5 ticks (D435i-like intrinsics)."""
+
+    def __init__(self, control_hz: float) -> None:
+        import numpy as np
+
+        from sparsewalk.deploy.interface import DepthFrame
+
+        self.hz, self.t, self.k = control_hz, 0.0, 0
+        rng = np.random.default_rng(0)
+        images = [rng.uniform(0.3, 3.0, (480, 848)).astype(np.float32) for _ in range(4)]  # made up front
+        self.frame = lambda stamp: DepthFrame(images[self.k // 5 % 4], 424.0, 424.0, 424.0, 240.0, stamp)
+        self.depth = self.frame(0.0)
+
+    def info(self):
+        from sparsewalk.deploy.interface import RobotInfo
+
+        return RobotInfo(list(lite3.JOINT_NAMES), self.hz)
+
+    def now(self) -> float:
+        return self.t
+
+    def read_imu(self):
+        import numpy as np
+
+        from sparsewalk.deploy.interface import Imu
+
+        return Imu(np.zeros(3), np.array([1.0, 0, 0, 0]), self.t)
+
+    def read_joints(self):
+        import numpy as np
+
+        from sparsewalk.deploy.interface import Joints
+
+        return Joints(np.asarray(lite3.DEFAULT_POSE, dtype=float), np.zeros(12), self.t)
+
+    def read_depth(self):
+        if self.k % 5 == 0:
+            self.depth = self.frame(self.t)
+        return self.depth
+
+    def write_targets(self, targets, kp, kd) -> None:
+        self.k += 1
+        self.t += 1.0 / self.hz
+
+    def damp(self) -> None:
+        pass
+
+    def wait_until(self, t: float) -> None:
+        pass
+
+
+def bench_deploy(onnx_path, ticks: int = 2000, warmup: int = 100) -> dict:
+    """Whole runner ticks (sensor reads, o_t, depth preprocessing, ONNX, safety, write) on one core."""
+    import os
+
+    from sparsewalk.deploy.runner import PolicyRunner, load_graph
+
+    _, meta = load_graph(onnx_path)
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    if cores:
+        os.sched_setaffinity(0, {min(cores)})
+    try:
+        robot = _SyntheticRobot(meta["control_hz"])
+        runner = PolicyRunner(onnx_path, robot)
+        times = []
+        for k in range(warmup + ticks):
+            t = time.perf_counter()
+            res = runner.tick()
+            dt = (time.perf_counter() - t) * 1e3
+            if res.stopped:
+                raise RuntimeError(f"synthetic robot stopped: {res.reason}")
+            if k >= warmup:
+                times.append(dt)
+    finally:
+        if cores:
+            os.sched_setaffinity(0, cores)
+    times.sort()
+    q = lambda f: times[min(len(times) - 1, int(f * len(times)))]  # noqa: E731
+    return {"median_ms": statistics.median(times), "p90_ms": q(0.9), "p99_ms": q(0.99), "max_ms": times[-1]}

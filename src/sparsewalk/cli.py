@@ -16,7 +16,7 @@ import tyro
 
 from sparsewalk.config import PRESETS, Config, ConfigError, get_preset
 
-USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export} [OPTIONS]
+USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export,deploy,sim2sim} [OPTIONS]
 
 Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
 
@@ -28,6 +28,8 @@ commands:
   terrain write a picture of one tile (top view, edge masks, body heightmap); last line: sparsity=...
   info    a preset's architecture: parameters of every module
   export  write the deployable ONNX graph of a checkpoint, with its metadata
+  deploy  run an exported policy at 50 Hz on a robot adapter (sim, replay), with the safety checks
+  sim2sim score an exported policy on a differently set-up simulation; last line: success_rate=...
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
 
@@ -173,6 +175,66 @@ class BenchTrainCommand:
     """Timed iterations (after one warm-up iteration); medians are reported."""
     threads: int = 0
     """Physics and torch threads; 0 uses every core."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class DeployCommand:
+    """Run an exported policy at 50 Hz through the deployment runner (the same preprocessing as training,
+    read from the ONNX metadata, and the safety checks) on a robot adapter: 'sim' (a second MuJoCo
+    simulation set up differently from training) or 'replay' (a recorded sensor log)."""
+
+    onnx: str
+    """Exported policy (`sparsewalk export`)."""
+    robot: str = "sim"
+    """Adapter: 'sim' or 'replay'. A real robot needs its own adapter (see README, porting)."""
+    seconds: float = 10.0
+    """How long to run [s] (replay: at most the log's length)."""
+    vx: float = 0.5
+    """Forward velocity command [m/s]."""
+    terrain: str = "flat"
+    """sim: tile type (stepping_stones, stepping_stones_high, balance_beams, stepping_beams, gaps, flat)."""
+    level: int = 0
+    """sim: tile level 0-9."""
+    seed: int = 0
+    """sim: seed of the tile and of the perturbations."""
+    record: str | None = None
+    """sim: write the sensor log and commanded targets to this .npz (for --robot replay)."""
+    log: str | None = None
+    """replay: the .npz log to replay."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sim2SimCommand:
+    """Sim-to-sim check: the exported policy through the deployment runner on a MuJoCo simulation set up
+    unlike training (2 ms step, perturbed masses and friction, a 10 ms actuator delay, depth from
+    mujoco.Renderer), scored like the crossing eval. Last line: success_rate=<x> traversal_rate=<y>."""
+
+    onnx: str
+    """Exported policy (`sparsewalk export`)."""
+    terrain: str = "stepping_stones"
+    """Tile type."""
+    level: int = 3
+    """Tile level 0-9."""
+    episodes: int = 20
+    """Episodes, each on a freshly generated tile with its own perturbations."""
+    vx: float = 0.8
+    """Forward velocity command [m/s] (the crossing eval's)."""
+    seed: int = 0
+    """Seed of tiles and perturbations."""
+    checkpoint: str | None = None
+    """Also run the training-sim crossing eval of this checkpoint (same terrain, level and number of
+    robots) and print both."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchDeployCommand:
+    """Time the whole deployment tick (preprocessing, ONNX, postprocessing) on one core, with a synthetic
+    robot that serves a new 848 x 480 depth frame every 5 ticks. Last line: tick_median_ms=<x> tick_p99_ms=<y>."""
+
+    onnx: str | None = None
+    """An exported policy; default: the untrained `proposed` architecture exported to a temporary file."""
+    ticks: int = 2000
+    """Timed ticks (after 100 warm-up ticks)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -352,11 +414,12 @@ def _terrain(argv: list[str]) -> int:
 
 def _bench(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: sparsewalk bench {env,heightmap,depth,policy,train} [OPTIONS]\n\n  env        env vs bare-physics throughput"
+        print("usage: sparsewalk bench {env,heightmap,depth,policy,train,deploy} [OPTIONS]\n\n  env        env vs bare-physics throughput"
               "\n  heightmap  ground-truth heightmap cost per control step"
               "\n  depth      ray-cast depth cost and agreement with MuJoCo's renderer"
               "\n  policy     one 50 Hz tick of the exported ONNX graph on one core"
-              "\n  train      whole training iterations, with a breakdown by stage\n\n"
+              "\n  train      whole training iterations, with a breakdown by stage"
+              "\n  deploy     the whole deployment tick on one core\n\n"
               "`sparsewalk bench NAME --help` documents its options.")
         return 0 if argv else 2
     what, rest = argv[0], argv[1:]
@@ -368,8 +431,10 @@ def _bench(argv: list[str]) -> int:
         return _bench_policy(rest)
     if what == "train":
         return _bench_train(rest)
+    if what == "deploy":
+        return _bench_deploy(rest)
     if what != "env":
-        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env', 'heightmap', 'depth', 'policy', 'train']")
+        raise ConfigError(f"unknown benchmark {what!r}: allowed ['env', 'heightmap', 'depth', 'policy', 'train', 'deploy']")
     cmd = tyro.cli(BenchEnvCommand, args=rest, prog="sparsewalk bench env")
     import os
 
@@ -495,20 +560,8 @@ def _bench_policy(argv: list[str]) -> int:
     path = cmd.onnx
     tmp = None
     if path is None:
-        from sparsewalk.deploy.export import export_onnx
-        from sparsewalk.models.paper import PaperPolicy
-
-        cfg = get_preset(cmd.preset)
-        if cfg.model.kind != "paper":
-            raise ConfigError(f"bench policy times the paper model's graph; preset {cmd.preset!r} is "
-                              f"{cfg.model.kind!r}: pass --onnx or a paper preset (e.g. proposed)")
-        from sparsewalk.env.observations import obs_dims
-
-        dc = cfg.env.depth
-        policy = PaperPolicy(cfg.model, cfg.env.obs.history, obs_dims(cfg.env)[1], (dc.frames, dc.height, dc.width),
-                             cfg.ppo.actor_hidden, cfg.ppo.critic_hidden)
         tmp = tempfile.TemporaryDirectory()
-        path = export_onnx(policy, cfg, Path(tmp.name) / "policy.onnx")
+        path = _export_untrained(cmd.preset, Path(tmp.name) / "policy.onnx")
     r = time_ticks(path, cmd.ticks)
     print(f"{path}: {cmd.ticks} ticks of batch 1 on one core (onnxruntime, 1 thread)")
     print(f"tick ms: median {r['median_ms']:.3f}, p90 {r['p90_ms']:.3f}, p99 {r['p99_ms']:.3f}, max {r['max_ms']:.3f}")
@@ -516,6 +569,117 @@ def _bench_policy(argv: list[str]) -> int:
     if tmp is not None:
         tmp.cleanup()
     return 0
+
+
+def _deploy(argv: list[str]) -> int:
+    cmd = tyro.cli(DeployCommand, args=argv, prog="sparsewalk deploy")
+    from sparsewalk.deploy.runner import PolicyRunner, load_graph
+
+    if cmd.robot not in ("sim", "replay"):
+        raise ConfigError(f"unknown robot adapter {cmd.robot!r}: allowed ['sim', 'replay'] (a real robot needs "
+                          "its own RobotInterface adapter; see the README section on porting)")
+    if cmd.seconds <= 0:
+        raise ConfigError("invalid deploy option: --seconds must be > 0")
+    _, meta = load_graph(cmd.onnx)
+    if cmd.robot == "replay":
+        from sparsewalk.deploy.adapters import ReplayRobot
+
+        if not cmd.log:
+            raise ConfigError("--robot replay needs --log LOG.npz (record one with --robot sim --record LOG.npz)")
+        try:
+            robot = ReplayRobot(cmd.log)
+        except FileNotFoundError as e:
+            raise ConfigError(str(e)) from None
+        runner = PolicyRunner(cmd.onnx, robot, command=(cmd.vx, 0.0, 0.0))
+        n = 0
+        while not robot.done and n * (1.0 / meta["control_hz"]) < cmd.seconds:
+            res = runner.tick()
+            n += 1
+            if res.stopped:
+                print(f"stopped: {res.reason}")
+                break
+        print(f"replayed {n} ticks; wrote {len(robot.targets)} targets")
+        return 0
+    import numpy as np
+
+    from sparsewalk.config import TerrainConfig
+    from sparsewalk.deploy.adapters import RecordingRobot, SimRobot
+    from sparsewalk.terrain.generators import generate, resolve_type
+
+    layout = generate(resolve_type(cmd.terrain), cmd.level, TerrainConfig(), np.random.default_rng(cmd.seed))
+    sim = SimRobot(layout, meta, seed=cmd.seed)
+    robot = RecordingRobot(sim) if cmd.record else sim
+    runner = PolicyRunner(cmd.onnx, robot, command=(cmd.vx, 0.0, 0.0))
+    results = runner.run(cmd.seconds)
+    stopped = results[-1].stopped if results else False
+    print(f"ran {len(results)} ticks on {layout.type} L{cmd.level}: base x {sim.data.qpos[0]:.2f} m (start "
+          f"{layout.spawn[0]:.2f}), {'stopped: ' + results[-1].reason if stopped else 'no safety stop'}")
+    if cmd.record:
+        print(f"wrote {robot.save(cmd.record)}")
+    sim.close()
+    return 0
+
+
+def _sim2sim(argv: list[str]) -> int:
+    cmd = tyro.cli(Sim2SimCommand, args=argv, prog="sparsewalk sim2sim")
+    if cmd.episodes <= 0 or not 0 <= cmd.level <= 9:
+        raise ConfigError("invalid sim2sim option: --episodes must be >= 1 and --level 0-9")
+    from sparsewalk.deploy.sim2sim import sim2sim
+
+    r = sim2sim(cmd.onnx, cmd.terrain, cmd.level, episodes=cmd.episodes, seed=cmd.seed, vx=cmd.vx)
+    print(f"sim2sim {r['terrain']} L{r['level']}: {r['episodes']} episodes ({r['setup']}); falls {r['falls']}, "
+          f"safety stops {r['safety_stops']}")
+    if cmd.checkpoint and r["terrain"] == "flat":
+        print("training-sim crossing eval: not available for the flat tile type (use a sparse type)")
+    elif cmd.checkpoint:
+        from sparsewalk.eval.crossing import evaluate_crossing
+        from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+
+        policy, cfg, _ = load_policy(cmd.checkpoint)
+        t = evaluate_crossing(deterministic_actor(policy), cfg, r["terrain"], cmd.level, robots=cmd.episodes,
+                              tiles=min(10, cmd.episodes), vx=cmd.vx, seed=cmd.seed + 1)
+        print(f"training sim, same checkpoint: success_rate={t['success_rate']:.4f} "
+              f"traversal_rate={t['traversal_rate']:.4f} ({cmd.episodes} robots)")
+    print(f"success_rate={r['success_rate']:.4f} traversal_rate={r['traversal_rate']:.4f}")
+    return 0
+
+
+def _bench_deploy(argv: list[str]) -> int:
+    cmd = tyro.cli(BenchDeployCommand, args=argv, prog="sparsewalk bench deploy")
+    if cmd.ticks <= 0:
+        raise ConfigError("invalid bench option: --ticks must be >= 1")
+    import tempfile
+
+    from sparsewalk.bench import bench_deploy
+
+    tmp = None
+    path = cmd.onnx
+    if path is None:
+        tmp = tempfile.TemporaryDirectory()
+        path = _export_untrained("proposed", Path(tmp.name) / "policy.onnx")
+    r = bench_deploy(path, cmd.ticks)
+    print(f"{path}: {cmd.ticks} ticks on one core (read, o_t, depth crop/resize/normalise every 5th tick, ONNX, "
+          "safety, write)")
+    print(f"tick ms: median {r['median_ms']:.3f}, p90 {r['p90_ms']:.3f}, p99 {r['p99_ms']:.3f}, max {r['max_ms']:.3f}")
+    print(f"tick_median_ms={r['median_ms']:.3f} tick_p99_ms={r['p99_ms']:.3f}")
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+def _export_untrained(preset: str, out: Path) -> Path:
+    from sparsewalk.deploy.export import export_onnx
+    from sparsewalk.env.observations import obs_dims
+    from sparsewalk.models.paper import PaperPolicy
+
+    cfg = get_preset(preset)
+    if cfg.model.kind != "paper":
+        raise ConfigError(f"this benchmark times the paper model's graph; preset {preset!r} is {cfg.model.kind!r}: "
+                          "pass --onnx or a paper preset (e.g. proposed)")
+    dc = cfg.env.depth
+    policy = PaperPolicy(cfg.model, cfg.env.obs.history, obs_dims(cfg.env)[1], (dc.frames, dc.height, dc.width),
+                         cfg.ppo.actor_hidden, cfg.ppo.critic_hidden)
+    return export_onnx(policy, cfg, out)
 
 
 def _info(argv: list[str]) -> int:
@@ -551,7 +715,7 @@ def _info(argv: list[str]) -> int:
 
 
 COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "terrain": _terrain, "info": _info,
-            "export": _export}
+            "export": _export, "deploy": _deploy, "sim2sim": _sim2sim}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -565,9 +729,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from sparsewalk.train.checkpoint import CheckpointError
 
+    from sparsewalk.deploy.runner import DeployError
+
     try:
         return COMMANDS[name](rest)
-    except (ConfigError, CheckpointError) as e:
+    except (ConfigError, CheckpointError, DeployError) as e:
         print(f"sparsewalk {name}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,254 @@
+"""Adapters that can be tested without hardware: a second MuJoCo simulation (sim-to-sim), a recorder and a
+deterministic replay of recorded sensor logs. A real robot's adapter implements the same
+:class:`~sparsewalk.deploy.interface.RobotInterface`; that part is the user's."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from sparsewalk.deploy.interface import DepthFrame, Imu, Joints, RobotInfo
+from sparsewalk.robots import lite3
+
+
+class SimRobot:
+    """The Lite3 on one terrain tile in a MuJoCo simulation set up unlike training, on purpose:
+    a 2 ms physics step (training: 5 ms), link masses scaled by U(mass_scale) and friction drawn from
+    ``friction``, the joint targets applied ``delay_s`` late, and depth rendered by ``mujoco.Renderer``
+    (not the training ray caster) at the policy's rate, delivered ``depth_latency_s`` late."""
+
+    def __init__(self, layout, meta: dict, seed: int = 0, dt: float = 0.002, delay_s: float = 0.01,
+                 mass_scale: tuple[float, float] = (0.9, 1.1), friction: tuple[float, float] = (0.6, 1.2),
+                 depth_latency_s: float = 0.04) -> None:
+        from sparsewalk.config import SimConfig
+        from sparsewalk.terrain.world import build_tile_model
+
+        rng = np.random.default_rng(seed)
+        self.meta, self.layout = meta, layout
+        m = build_tile_model(layout, SimConfig(dt=dt, decimation=1), len(layout.boxes))
+        robot_bodies = np.arange(1, m.nbody)
+        m.body_mass[robot_bodies] *= rng.uniform(*mass_scale, len(robot_bodies))
+        m.geom_friction[:, 0] = rng.uniform(*friction)
+        self.model, self.data = m, mujoco.MjData(m)
+        self.dt, self.delay = dt, delay_s
+        d = self.data
+        d.qpos[:2] = layout.spawn
+        d.qpos[2] = lite3.default_base_height() + 0.01
+        d.qpos[3] = 1.0
+        d.qpos[7:] = lite3.DEFAULT_POSE
+        d.ctrl[:] = lite3.DEFAULT_POSE
+        mujoco.mj_forward(m, d)
+        self.pending: deque[tuple[float, np.ndarray]] = deque()
+        self.torso_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "torso")
+        self.depth_cfg = None
+        if "depth" in meta:
+            from sparsewalk.config import DepthConfig
+            from sparsewalk.sensors.depth import RendererDepth, intrinsics
+
+            dm = meta["depth"]
+            self.depth_cfg = DepthConfig(enabled=True, height=dm["height"], width=dm["width"], hfov_deg=dm["hfov_deg"],
+                                         vfov_deg=dm["vfov_deg"], mount_pos=tuple(dm["mount_pos"]),
+                                         mount_pitch_deg=dm["mount_pitch_deg"], near=dm["near"], far=dm["far"],
+                                         noise=False)
+            self.renderer = RendererDepth(self.depth_cfg)
+            self.intr = intrinsics(self.depth_cfg)
+            self.depth_period = 1.0 / dm["rate_hz"]
+            self.depth_latency = depth_latency_s
+            self.next_capture = 0.0
+            self.captured: deque[tuple[float, np.ndarray]] = deque()
+            self.latest: DepthFrame | None = None
+            self._camera()
+            # the camera runs before the policy starts: the first frame is there at t = 0
+            stamp, img = self.captured.popleft()
+            self.latest = DepthFrame(img, *self.intr, stamp)
+
+    # -- RobotInterface --------------------------------------------------------------------------
+    def info(self) -> RobotInfo:
+        return RobotInfo(list(lite3.JOINT_NAMES), float(self.meta["control_hz"]))
+
+    def now(self) -> float:
+        return float(self.data.time)
+
+    def read_imu(self) -> Imu:
+        d = self.data
+        return Imu(d.qvel[3:6].copy(), d.qpos[3:7].copy(), self.now())
+
+    def read_joints(self) -> Joints:
+        d = self.data
+        return Joints(d.qpos[7:].copy(), d.qvel[6:].copy(), self.now())
+
+    def read_depth(self) -> DepthFrame | None:
+        return self.latest if self.depth_cfg is not None else None
+
+    def write_targets(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
+        self.pending.append((self.now() + self.delay, (np.asarray(targets).copy(), kp.copy(), kd.copy())))
+
+    def damp(self) -> None:
+        self.pending.clear()
+        m = self.model
+        m.actuator_gainprm[:, 0] = 0.0
+        m.actuator_biasprm[:, 1] = 0.0
+        m.actuator_biasprm[:, 2] = -1.0
+
+    def wait_until(self, t: float) -> None:
+        m, d = self.model, self.data
+        while d.time < t - 1e-9:
+            while self.pending and self.pending[0][0] <= d.time + 1e-9:
+                _, (q, kp, kd) = self.pending.popleft()
+                d.ctrl[:] = q
+                m.actuator_gainprm[:, 0] = kp
+                m.actuator_biasprm[:, 1] = -kp
+                m.actuator_biasprm[:, 2] = -kd
+            mujoco.mj_step(m, d)
+            if self.depth_cfg is not None:
+                self._camera()
+
+    # -- helpers -----------------------------------------------------------------------------------
+    def _camera(self) -> None:
+        t = self.now()
+        if t + 1e-9 >= self.next_capture:
+            self.captured.append((t, self.renderer.render(self.model, self.data.qpos.copy())))
+            self.next_capture += self.depth_period
+        while self.captured and self.captured[0][0] + self.depth_latency <= t + 1e-9:
+            stamp, img = self.captured.popleft()
+            fx, fy, cx, cy = self.intr
+            self.latest = DepthFrame(img, fx, fy, cx, cy, stamp)
+
+    def fallen(self) -> bool:
+        """Torso contact, base below the platform level by 0.1 m, or roll / pitch beyond the training limits."""
+        d = self.data
+        for k in range(d.ncon):
+            c = d.contact[k]
+            if self.torso_geom in (c.geom1, c.geom2):
+                return True
+        w, x, y, z = d.qpos[3:7]
+        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        return d.qpos[2] < -0.1 or abs(roll) > 0.8 or abs(pitch) > 1.0
+
+    def close(self) -> None:
+        if self.depth_cfg is not None:
+            self.renderer.close()
+
+
+class RecordingRobot:
+    """Wraps an adapter and records every reading and every command, for :class:`ReplayRobot`."""
+
+    def __init__(self, robot) -> None:
+        self.robot = robot
+        self.log: dict[str, list] = {"now": [], "imu": [], "joints": [], "depth": [], "targets": []}
+
+    def info(self) -> RobotInfo:
+        return self.robot.info()
+
+    def now(self) -> float:
+        t = self.robot.now()
+        self.log["now"].append(t)
+        return t
+
+    def read_imu(self) -> Imu:
+        r = self.robot.read_imu()
+        self.log["imu"].append(np.concatenate([r.ang_vel, r.quat, [r.stamp]]))
+        return r
+
+    def read_joints(self) -> Joints:
+        r = self.robot.read_joints()
+        self.log["joints"].append(np.concatenate([r.pos, r.vel, [r.stamp]]))
+        return r
+
+    def read_depth(self) -> DepthFrame | None:
+        r = self.robot.read_depth()
+        self.log["depth"].append(r)
+        return r
+
+    def write_targets(self, targets, kp, kd) -> None:
+        self.log["targets"].append(np.asarray(targets).copy())
+        self.robot.write_targets(targets, kp, kd)
+
+    def damp(self) -> None:
+        self.robot.damp()
+
+    def wait_until(self, t: float) -> None:
+        self.robot.wait_until(t)
+
+    def save(self, path: str | Path) -> Path:
+        """An .npz log: per tick the clock, IMU (ang_vel, quat, stamp), joints (pos, vel, stamp), the depth
+        frames (stored once each, with their intrinsics and stamps) and the commanded targets."""
+        frames, index, seen = [], [], {}
+        for f in self.log["depth"]:
+            if f is None:
+                index.append(-1)
+                continue
+            key = id(f)
+            if key not in seen:
+                seen[key] = len(frames)
+                frames.append(f)
+            index.append(seen[key])
+        info = self.robot.info()
+        path = Path(path)
+        np.savez_compressed(
+            path, now=np.asarray(self.log["now"]), imu=np.asarray(self.log["imu"]), joints=np.asarray(self.log["joints"]),
+            depth_index=np.asarray(index, dtype=np.int64),
+            depth=np.stack([f.depth for f in frames]) if frames else np.zeros((0, 1, 1), np.float32),
+            depth_meta=np.asarray([[f.fx, f.fy, f.cx, f.cy, f.stamp] for f in frames]).reshape(-1, 5),
+            targets=np.asarray(self.log["targets"]), joint_names=np.asarray(info.joint_names),
+            control_hz=np.asarray(info.control_hz))
+        return path
+
+
+class ReplayRobot:
+    """Feeds a recorded log back tick by tick and records the targets commanded now (deterministic)."""
+
+    def __init__(self, path: str | Path) -> None:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"replay log {path} not found: record one with `sparsewalk deploy --robot sim "
+                                    "--record LOG.npz`")
+        z = np.load(path, allow_pickle=False)
+        self.z = {k: z[k] for k in z.files}
+        self.k = {"now": 0, "imu": 0, "joints": 0, "depth": 0}
+        self.targets: list[np.ndarray] = []
+        self.ticks = len(self.z["imu"])
+
+    def info(self) -> RobotInfo:
+        return RobotInfo([str(s) for s in self.z["joint_names"]], float(self.z["control_hz"]))
+
+    def _next(self, key: str):
+        i = self.k[key]
+        self.k[key] = i + 1
+        return i
+
+    def now(self) -> float:
+        return float(self.z["now"][min(self._next("now"), len(self.z["now"]) - 1)])
+
+    def read_imu(self) -> Imu:
+        r = self.z["imu"][self._next("imu")]
+        return Imu(r[:3], r[3:7], float(r[7]))
+
+    def read_joints(self) -> Joints:
+        r = self.z["joints"][self._next("joints")]
+        return Joints(r[:12], r[12:24], float(r[24]))
+
+    def read_depth(self) -> DepthFrame | None:
+        j = int(self.z["depth_index"][self._next("depth")])
+        if j < 0:
+            return None
+        fx, fy, cx, cy, stamp = self.z["depth_meta"][j]
+        return DepthFrame(self.z["depth"][j], fx, fy, cx, cy, float(stamp))
+
+    def write_targets(self, targets, kp, kd) -> None:
+        self.targets.append(np.asarray(targets).copy())
+
+    def damp(self) -> None:
+        pass
+
+    def wait_until(self, t: float) -> None:
+        pass
+
+    @property
+    def done(self) -> bool:
+        return self.k["imu"] >= self.ticks

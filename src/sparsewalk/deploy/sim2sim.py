@@ -1,0 +1,54 @@
+"""Sim-to-sim: run an exported policy through the deployment runner on a differently set-up MuJoCo
+simulation (:class:`~sparsewalk.deploy.adapters.SimRobot`) and score it like the crossing eval."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from sparsewalk.deploy.adapters import SimRobot
+from sparsewalk.deploy.runner import PolicyRunner, load_graph
+
+
+def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed: int = 0, vx: float = 0.8,
+            seconds: float = 20.0, progress: bool = True, **robot_kw) -> dict:
+    """Success (the base crosses the sparse part without a fall or a safety stop) and traversal rates over
+    ``episodes`` episodes, each on a freshly generated tile with its own perturbations."""
+    from sparsewalk.config import TerrainConfig
+    from sparsewalk.terrain.generators import generate, resolve_type
+
+    _, meta = load_graph(onnx)
+    kind = resolve_type(terrain)
+    rng = np.random.default_rng(seed)
+    success, traversal, stops = [], [], []
+    for e in tqdm(range(episodes), desc=f"sim2sim {kind} L{level}", unit="ep", disable=not progress, leave=False):
+        layout = generate(kind, level, TerrainConfig(), rng)
+        robot = SimRobot(layout, meta, seed=seed * 1000 + e, **robot_kw)
+        runner = PolicyRunner(onnx, robot, command=(vx, 0.0, 0.0))
+        dt = 1.0 / meta["control_hz"]
+        best, ok, reason = 0.0, False, ""
+        for k in range(int(round(seconds / dt))):
+            res = runner.tick()
+            if res.stopped:
+                reason = res.reason
+                break
+            robot.wait_until((k + 1) * dt)
+            x = float(robot.data.qpos[0])
+            best = max(best, x - layout.sparse_start)
+            if robot.fallen():
+                reason = "fall"
+                break
+            if x >= layout.sparse_end:
+                ok = True
+                break
+        robot.close()
+        success.append(ok)
+        traversal.append(1.0 if ok else float(np.clip(best / layout.sparse_length, 0.0, 1.0)))
+        stops.append(reason)
+    return {"terrain": kind, "level": level, "episodes": episodes, "vx": vx, "seed": seed,
+            "success_rate": float(np.mean(success)), "traversal_rate": float(np.mean(traversal)),
+            "safety_stops": sum(1 for r in stops if r and r != "fall"), "falls": stops.count("fall"),
+            "setup": {"dt": robot.dt, "actuator_delay_s": robot.delay, "depth": "mujoco.Renderer" if
+                      robot.depth_cfg is not None else "none"}}
