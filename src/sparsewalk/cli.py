@@ -304,13 +304,18 @@ def _train(argv: list[str]) -> int:
     base = get_preset(_preset_from_argv(argv))
     cmd = tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train")
     get_preset(cmd.cfg.preset)
+    from sparsewalk.train import distributed
     from sparsewalk.train.trainer import make_trainer
 
+    distributed.init_from_env()  # under torchrun: data-parallel PPO, one env batch per rank
     trainer = make_trainer(cmd.cfg, resume=cmd.resume, quiet=cmd.quiet)
-    print(f"run dir: {trainer.run_dir}  iteration {trainer.iteration}/{cmd.cfg.train.max_iterations}", file=sys.stderr)
+    if trainer.rank == 0:
+        print(f"run dir: {trainer.run_dir}  iteration {trainer.iteration}/{cmd.cfg.train.max_iterations}"
+              + (f"  ranks {trainer.world_size}" if trainer.world_size > 1 else ""), file=sys.stderr)
     trainer.learn()
-    print(f"checkpoint: {trainer.run_dir / 'checkpoint.pt'}  policy: {trainer.run_dir / 'policy.pt'}")
-    print(f"iterations={trainer.iteration} env_steps={trainer.env_steps} train_wall_s={trainer.wall_time:.0f}")
+    if trainer.rank == 0:
+        print(f"checkpoint: {trainer.run_dir / 'checkpoint.pt'}  policy: {trainer.run_dir / 'policy.pt'}")
+        print(f"iterations={trainer.iteration} env_steps={trainer.env_steps} train_wall_s={trainer.wall_time:.0f}")
     return 0
 
 

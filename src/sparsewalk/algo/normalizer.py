@@ -22,10 +22,20 @@ class RunningNorm(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
+        from sparsewalk.train.distributed import sum_tensors, world
+
         b = x.shape[0]
-        if b == 0:
-            return
-        bm, bv = x.mean(0), x.var(0, unbiased=False)
+        if world()[1] > 1:  # pool the batch statistics of every rank, so that all normalisers stay equal
+            n, s1, s2 = sum_tensors(torch.tensor(float(b)), x.sum(0), x.square().sum(0))
+            b = int(n.item())
+            if b == 0:
+                return
+            bm = (s1 / b).float()
+            bv = (s2 / b - (s1 / b).square()).clamp(min=0).float()
+        else:
+            if b == 0:
+                return
+            bm, bv = x.mean(0), x.var(0, unbiased=False)
         tot = self.count + b
         delta = bm - self.mean
         w = float(b / tot)

@@ -23,6 +23,7 @@ from sparsewalk.config import ModelConfig, PPOConfig
 from sparsewalk.env.observations import PRIVILEGED_DIM, PROPRIO_DIM
 from sparsewalk.models.paper import HB, PaperPolicy
 from sparsewalk.sensors.heightmap import BODY_SHAPE
+from sparsewalk.train.distributed import average_gradients
 
 HB_SLICE = slice(PROPRIO_DIM + PRIVILEGED_DIM, PROPRIO_DIM + PRIVILEGED_DIM + HB)
 """Where H^b sits in the critic input [o_t, v, contacts, H^b, H^f]."""
@@ -189,6 +190,7 @@ class PaperPPO(PPO):
                 self.adapt_learning_rate(L["approx_kl"])
                 self.optimizer.zero_grad()
                 L["total"].backward()
+                average_gradients(self.policy)
                 torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
                 for k, v in L.items():

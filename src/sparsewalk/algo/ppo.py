@@ -8,6 +8,7 @@ import torch
 
 from sparsewalk.algo.storage import RolloutStorage
 from sparsewalk.config import PPOConfig
+from sparsewalk.train.distributed import average_gradients, mean_scalar
 
 
 @dataclass
@@ -71,6 +72,7 @@ class PPO:
 
             self.optimizer.zero_grad()
             loss.total.backward()
+            average_gradients(self.policy)
             torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
             stats["loss/surrogate"] += loss.surrogate.item()
@@ -88,6 +90,7 @@ class PPO:
         cfg = self.cfg
         if cfg.schedule != "adaptive":
             return
+        kl = mean_scalar(kl)  # every rank takes the same learning rate
         if kl > 2 * cfg.desired_kl:
             self.learning_rate = max(1e-5, self.learning_rate / 1.5)
         elif 0 < kl < cfg.desired_kl / 2:

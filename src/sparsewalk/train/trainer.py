@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -19,6 +20,7 @@ from sparsewalk.algo.storage import RolloutStorage
 from sparsewalk.config import Config
 from sparsewalk.env import LocomotionEnv
 from sparsewalk.train import checkpoint as ckpt
+from sparsewalk.train import distributed as dist
 
 CHECKPOINT = "checkpoint.pt"
 """Full checkpoint for ``--resume`` (policy, optimiser, normalisers, RNG and env states)."""
@@ -84,10 +86,13 @@ class Trainer:
                     + "; ".join(diffs) + " (only train.max_iterations may change on --resume)"
                 )
         self.cfg = cfg
-        self.env = LocomotionEnv(cfg, seed=cfg.train.seed)
+        self.rank, self.world_size = dist.world()
+        # every rank steps its own envs (its own seed); rank 0 logs and writes checkpoints
+        self.env = LocomotionEnv(cfg, seed=cfg.train.seed + 1000 * self.rank)
         torch.manual_seed(cfg.train.seed)  # network initialisation is the only user of the global RNG
-        self.gen = torch.Generator().manual_seed(cfg.train.seed + 1)
+        self.gen = torch.Generator().manual_seed(cfg.train.seed + 1 + 1000 * self.rank)
         self._build()
+        dist.broadcast_parameters(self.policy)
         self.iteration = 0
         self.env_steps = 0
         self.wall_time = 0.0
@@ -125,27 +130,42 @@ class Trainer:
             "policy": self.policy.state_dict(),
         }
         if full:
-            out.update(ppo=self.ppo.state_dict(), gen=self.gen.get_state(), env=self.env.state_dict(),
-                       obs={k: v.clone() for k, v in self.obs.items()}, learner=self._extra_state())
+            local = {"gen": self.gen.get_state(), "env": self.env.state_dict(),
+                     "obs": {k: v.clone() for k, v in self.obs.items()}, "learner": self._extra_state()}
+            out.update(ppo=self.ppo.state_dict(), ranks=dist.gather_objects(local), world_size=self.world_size)
         return out
 
     def save(self) -> Path:
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        ckpt.save_json(self.run_dir / "config.json", self.cfg.to_dict())
-        ckpt.save(self.run_dir / CHECKPOINT, self._payload(full=True))
-        ckpt.save(self.run_dir / POLICY, self._payload(full=False))
+        """Write checkpoint.pt (full) and policy.pt (slim); with several ranks, every rank takes part (its env
+        state is gathered) and rank 0 writes."""
+        full = self._payload(full=True)
+        if self.rank == 0:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            ckpt.save_json(self.run_dir / "config.json", self.cfg.to_dict())
+            ckpt.save(self.run_dir / CHECKPOINT, full)
+            ckpt.save(self.run_dir / POLICY, self._payload(full=False))
         return self.run_dir / CHECKPOINT
 
     def _load(self, payload: dict) -> None:
         self.policy.load_state_dict(payload["policy"])
         self.ppo.load_state_dict(payload["ppo"])
-        self.gen.set_state(payload["gen"])
-        self.env.load_state_dict(payload["env"])
-        self.obs = payload["obs"]
         self.iteration = payload["iteration"]
         self.env_steps = payload["env_steps"]
         self.wall_time = payload["wall_time"]
-        self._load_extra_state(payload.get("learner", {}))
+        # single-process checkpoints of earlier versions keep the rank state at the top level
+        ranks = payload.get("ranks") or [{k: payload[k] for k in ("gen", "env", "obs") if k in payload}
+                                         | {"learner": payload.get("learner", {})}]
+        if len(ranks) == self.world_size:  # exact resume: every rank continues its own envs
+            mine = ranks[self.rank]
+            self.gen.set_state(mine["gen"])
+            self.env.load_state_dict(mine["env"])
+            self.obs = mine["obs"]
+            self._load_extra_state(mine.get("learner", {}))
+        else:  # another number of ranks: the policy, optimiser and counters carry over, the envs start afresh
+            if self.rank == 0:
+                print(f"resuming a {len(ranks)}-rank checkpoint on {self.world_size} ranks: policy, optimiser and "
+                      "counters continue; envs and recurrent states start afresh", file=sys.stderr)
+            self.obs = self.env.reset()
 
     # -- one iteration -----------------------------------------------------------------------------
     @torch.no_grad()
@@ -193,7 +213,7 @@ class Trainer:
         t1 = time.perf_counter()
         stats |= self.update()
         t2 = time.perf_counter()
-        n = self.cfg.ppo.num_steps * self.env.num_envs
+        n = self.cfg.ppo.num_steps * self.env.num_envs * self.world_size
         self.iteration += 1
         self.env_steps += n
         self.wall_time += t2 - t0
@@ -218,13 +238,15 @@ class Trainer:
         from torch.utils.tensorboard import SummaryWriter
 
         cfg = self.cfg
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        ckpt.save_json(self.run_dir / "config.json", cfg.to_dict())
-        self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.iteration)
-        log = open(self.run_dir / "metrics.jsonl", "a")
+        main_rank = self.rank == 0
+        if main_rank:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            ckpt.save_json(self.run_dir / "config.json", cfg.to_dict())
+            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.iteration)
+        log = open(self.run_dir / "metrics.jsonl", "a") if main_rank else None
         todo = cfg.train.max_iterations - self.iteration
         bar = tqdm(total=cfg.train.max_iterations, initial=self.iteration, unit="it", dynamic_ncols=True,
-                   disable=self.quiet, desc=cfg.preset)
+                   disable=self.quiet or not main_rank, desc=cfg.preset)
         # SIGTERM (kill, a scheduler's stop) ends the run like Ctrl-C: with a checkpoint of the last iteration.
         main = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGTERM, _raise_interrupt) if main else None
@@ -235,11 +257,12 @@ class Trainer:
                     if v:
                         stats[f"episode/{k}"] = sum(v) / len(v)
                 self._recent = {}
-                for k, v in stats.items():
-                    self.writer.add_scalar(k, v, self.iteration)
-                log.write(json.dumps({"iteration": self.iteration, "env_steps": self.env_steps,
-                                      "wall_time": self.wall_time, **stats}) + "\n")
-                log.flush()
+                if main_rank:
+                    for k, v in stats.items():
+                        self.writer.add_scalar(k, v, self.iteration)
+                    log.write(json.dumps({"iteration": self.iteration, "env_steps": self.env_steps,
+                                          "wall_time": self.wall_time, "world_size": self.world_size, **stats}) + "\n")
+                    log.flush()
                 bar.update(1)
                 bar.set_postfix({
                     "steps/s": f"{stats['perf/env_steps_per_s']:.0f}",
@@ -260,8 +283,9 @@ class Trainer:
             if main:
                 signal.signal(signal.SIGTERM, previous)
             bar.close()
-            log.close()
-            self.writer.close()
+            if main_rank:
+                log.close()
+                self.writer.close()
 
 
 class PaperTrainer(Trainer):
