@@ -454,7 +454,11 @@ def _bench(argv: list[str]) -> int:
     set_threads(cmd.threads)
     flat = None
     if cmd.terrain != "flat":
-        flat = cfg
+        # the flat reference: the same env on a plane, without the terrain-only sensors
+        from sparsewalk.config import DepthConfig, ModelConfig
+
+        flat = dataclasses.replace(cfg, model=ModelConfig(), env=dataclasses.replace(
+            cfg.env, terrain="flat", depth=DepthConfig(), privileged_heightmaps=False, policy_heightmaps=False))
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain=cmd.terrain))
     r = bench_env(cfg, steps=cmd.steps, repeats=cmd.repeats, flat_cfg=flat)
     print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; terrain {cmd.terrain}; num_envs {cmd.num_envs}; "
