@@ -21,5 +21,5 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 
 extra=""
-[ "${1:-}" = "test" ] && extra="[test]"
+[ "${1:-}" = "test" ] && extra="[test,gpu]"  # the Warp parity tests run on Warp's CPU device
 python -m pip install -q -e ".${extra}"

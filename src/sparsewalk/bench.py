@@ -127,9 +127,10 @@ def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
     with tempfile.TemporaryDirectory() as d:
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, run_dir=d))
         tr = make_trainer(cfg, quiet=True)
-        runs = []
+        runs, rewards = [], []
         for k in range(warmup + iterations):
             stats = tr.train_iteration()
+            rewards.append(stats["collect/step_reward"])
             if k >= warmup:
                 runs.append(stats)
         tr.env.close()
@@ -139,7 +140,7 @@ def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
     env_s, depth_s = med("time/env_step_s"), med("time/depth_s")
     return {"train_env_steps_per_s": n / (collect + update), "collect_s": collect, "update_s": update,
             "env_step_s": env_s, "depth_s": depth_s, "policy_s": collect - env_s if env_s else collect,
-            "steps_per_iteration": n, "iterations": iterations}
+            "steps_per_iteration": n, "iterations": iterations, "rewards": rewards}
 
 
 class _SyntheticRobot:

@@ -175,6 +175,8 @@ class BenchTrainCommand:
     """Timed iterations (after one warm-up iteration); medians are reported."""
     threads: int = 0
     """Physics and torch threads; 0 uses every core."""
+    backend: Literal["mujoco", "warp"] = "mujoco"
+    """Physics backend."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -262,6 +264,8 @@ class BenchEnvCommand:
     """Physics and torch threads; 0 uses every core."""
     terrain: str = "flat"
     """'flat', 'mixed' or a tile type; a terrain is also timed against the flat env in the same run."""
+    backend: Literal["mujoco", "warp"] = "mujoco"
+    """Physics backend ('warp': MuJoCo Warp on the GPU, or on Warp's CPU device without one)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -450,7 +454,7 @@ def _bench(argv: list[str]) -> int:
     if cmd.num_envs <= 0 or cmd.steps <= 0 or cmd.repeats <= 0:
         raise ConfigError("invalid bench option: --num-envs, --steps and --repeats must be >= 1")
     cfg = with_num_envs(base, cmd.num_envs)
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads))
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads, backend=cmd.backend))
     set_threads(cmd.threads)
     flat = None
     if cmd.terrain != "flat":
@@ -545,7 +549,7 @@ def _bench_train(argv: list[str]) -> int:
     from sparsewalk.train.trainer import set_threads
 
     cfg = with_num_envs(get_preset(cmd.preset), cmd.num_envs)
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads),
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads, backend=cmd.backend),
                               train=dataclasses.replace(cfg.train, torch_threads=cmd.threads))
     set_threads(cmd.threads)
     r = bench_train(cfg, iterations=cmd.iterations)
@@ -554,6 +558,7 @@ def _bench_train(argv: list[str]) -> int:
           f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations")
     print(f"iteration {it:.2f} s = collection {r['collect_s']:.2f} s (env steps {r['env_step_s']:.2f} s, of which "
           f"depth {r['depth_s']:.2f} s; policy and bookkeeping {r['policy_s']:.2f} s) + update {r['update_s']:.2f} s")
+    print("mean step reward per iteration (warm-up first): " + " ".join(f"{x:.4f}" for x in r["rewards"]))
     print(f"train_env_steps_per_s={r['train_env_steps_per_s']:.0f}")
     return 0
 

@@ -48,8 +48,8 @@ def _range(obj: Any, name: str, lo_min: float = -math.inf, hi_max: float = math.
 class SimConfig:
     """Physics engine settings."""
 
-    backend: Literal["mujoco"] = "mujoco"
-    """Physics backend: 'mujoco' (C engine, CPU)."""
+    backend: Literal["mujoco", "warp"] = "mujoco"
+    """Physics backend: 'mujoco' (C engine, CPU) or 'warp' (MuJoCo Warp, GPU; `pip install 'sparsewalk[gpu]'`)."""
     dt: float = 0.005
     """Physics time step [s]."""
     decimation: int = 4
@@ -58,9 +58,19 @@ class SimConfig:
     """Physics threads; 0 uses every core."""
     solver_iterations: int = 8
     """Constraint-solver iterations per physics step."""
+    warp_device: Literal["auto", "cuda", "cpu"] = "auto"
+    """warp backend: 'auto' takes the first GPU, 'cuda' requires one, 'cpu' uses Warp's CPU device (tests)."""
+    warp_cpu_fallback: bool = True
+    """warp backend with 'auto' and no GPU: fall back to Warp's CPU device (else refuse)."""
+    warp_graph: bool = True
+    """warp backend on CUDA: replay the physics steps of a control step from a captured graph."""
+    warp_nconmax: int = 64
+    """warp backend: contacts allocated per world."""
+    warp_njmax: int = 256
+    """warp backend: constraint rows allocated per world."""
 
     def __post_init__(self) -> None:
-        _positive(self, "dt", "decimation", "solver_iterations")
+        _positive(self, "dt", "decimation", "solver_iterations", "warp_nconmax", "warp_njmax")
         _check(self.dt <= 0.05, "SimConfig.dt", self.dt, "0 < dt <= 0.05 s")
         _non_negative(self, "nthread")
 

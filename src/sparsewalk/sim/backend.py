@@ -80,4 +80,8 @@ def make_backend(cfg: SimConfig, num_envs: int, template=None) -> PhysicsBackend
         from sparsewalk.sim.mujoco_cpu import MujocoCpuBackend
 
         return MujocoCpuBackend(cfg, num_envs, template)
-    raise ConfigError(f"unknown sim backend {cfg.backend!r}: allowed ['mujoco']")
+    if cfg.backend == "warp":
+        from sparsewalk.sim.mujoco_warp import MujocoWarpBackend
+
+        return MujocoWarpBackend(cfg, num_envs, template)
+    raise ConfigError(f"unknown sim backend {cfg.backend!r}: allowed ['mujoco', 'warp']")
