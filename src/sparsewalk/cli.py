@@ -14,9 +14,10 @@ from typing import Annotated, Literal
 
 import tyro
 
+from sparsewalk.experiments import SUITE as SUITE_NAMES
 from sparsewalk.config import PRESETS, Config, ConfigError, get_preset
 
-USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export,deploy,sim2sim} [OPTIONS]
+USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export,deploy,sim2sim,experiment,report} [OPTIONS]
 
 Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
 
@@ -30,6 +31,8 @@ commands:
   export  write the deployable ONNX graph of a checkpoint, with its metadata
   deploy  run an exported policy at 50 Hz on a robot adapter (sim, replay), with the safety checks
   sim2sim score an exported policy on a differently set-up simulation; last line: success_rate=...
+  experiment  `experiment ablations`: train and evaluate the paper's ablation suite (resumable)
+  report  a Markdown report with figures from evaluated runs
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
 
@@ -237,6 +240,45 @@ class BenchDeployCommand:
     """An exported policy; default: the untrained `proposed` architecture exported to a temporary file."""
     ticks: int = 2000
     """Timed ticks (after 100 warm-up ticks)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class AblationsCommand:
+    """Train and evaluate the paper's ablation suite (proposed and its nine comparisons) with one config and
+    one budget, one run after another; finished runs are skipped and an interrupted one resumes."""
+
+    budget: int
+    """Env steps per run (rounded up to whole PPO iterations)."""
+    presets: str = ",".join(SUITE_NAMES)
+    """Comma-separated subset of the suite."""
+    out_dir: str = "experiments/ablations"
+    """Suite directory: one run dir per preset plus suite.json."""
+    num_envs: int = 1024
+    """Parallel envs of every run."""
+    seed: int = 0
+    """Seed of every run (training and eval)."""
+    levels: str = "0,1,2,3,4,5,6,7,8,9"
+    """Comma-separated levels of the crossing eval."""
+    robots: int = 500
+    """Crossing eval robots per type and level (the paper: 500)."""
+    tiles: int = 10
+    """Crossing eval tiles (the paper: 10)."""
+    variants: int = 4
+    """Training tiles per terrain type and level."""
+    eval_episode_s: float = 20.0
+    """Crossing eval episode length [s] (the training episode; shorter only for smoke tests)."""
+    quiet: bool = False
+    """Hide the progress bars."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReportCommand:
+    """Write a Markdown report (index.md with PNG figures) from training runs that have crossing evals."""
+
+    runs: tyro.conf.Positional[tuple[str, ...]]
+    """Run directories (each with config.json, metrics.jsonl and crossing_report.json)."""
+    out: str = "report"
+    """Output directory."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -696,6 +738,45 @@ def _export_untrained(preset: str, out: Path) -> Path:
     return export_onnx(policy, cfg, out)
 
 
+def _experiment(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: sparsewalk experiment ablations --budget ENV_STEPS [OPTIONS]\n\n"
+              "`sparsewalk experiment ablations --help` documents its options.")
+        return 0 if argv else 2
+    if argv[0] != "ablations":
+        raise ConfigError(f"unknown experiment {argv[0]!r}: allowed ['ablations']")
+    cmd = tyro.cli(AblationsCommand, args=argv[1:], prog="sparsewalk experiment ablations")
+    from sparsewalk.experiments import SUITE, SuiteSettings, run_suite
+
+    presets = tuple(p.strip() for p in cmd.presets.split(",") if p.strip())
+    unknown = [p for p in presets if p not in SUITE]
+    if unknown or not presets:
+        raise ConfigError(f"invalid --presets {cmd.presets!r}: allowed a comma-separated subset of {list(SUITE)}")
+    try:
+        levels = tuple(int(x) for x in cmd.levels.split(","))
+    except ValueError:
+        raise ConfigError(f"invalid --levels {cmd.levels!r}: allowed comma-separated integers 0-9") from None
+    if any(not 0 <= lv <= 9 for lv in levels) or cmd.budget <= 0 or cmd.num_envs <= 0 or cmd.robots <= 0 \
+            or cmd.tiles <= 0:
+        raise ConfigError("invalid ablations option: --levels 0-9, --budget, --num-envs, --robots and --tiles >= 1")
+    if cmd.variants <= 0 or cmd.eval_episode_s <= 0:
+        raise ConfigError("invalid ablations option: --variants must be >= 1 and --eval-episode-s > 0")
+    settings = SuiteSettings(cmd.budget, cmd.num_envs, cmd.seed, levels, cmd.robots, cmd.tiles, cmd.variants,
+                             cmd.eval_episode_s)
+    done = run_suite(cmd.out_dir, settings, presets, quiet=cmd.quiet)
+    print(f"{len(done)} runs done in {cmd.out_dir}; report: sparsewalk report {' '.join(str(d) for d in done)} "
+          "--out report")
+    return 0
+
+
+def _report(argv: list[str]) -> int:
+    cmd = tyro.cli(ReportCommand, args=argv, prog="sparsewalk report")
+    from sparsewalk.experiments import write_report
+
+    print(f"wrote {write_report(list(cmd.runs), cmd.out)}")
+    return 0
+
+
 def _info(argv: list[str]) -> int:
     cmd = tyro.cli(InfoCommand, args=argv, prog="sparsewalk info")
     from sparsewalk.env.observations import obs_dims
@@ -729,7 +810,8 @@ def _info(argv: list[str]) -> int:
 
 
 COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "terrain": _terrain, "info": _info,
-            "export": _export, "deploy": _deploy, "sim2sim": _sim2sim}
+            "export": _export, "deploy": _deploy, "sim2sim": _sim2sim, "experiment": _experiment,
+            "report": _report}
 
 
 def main(argv: list[str] | None = None) -> int:

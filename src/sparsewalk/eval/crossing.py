@@ -22,10 +22,12 @@ from sparsewalk.config import Config
 from sparsewalk.env import LocomotionEnv
 
 
-def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: int, vx: float) -> Config:
+def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: int, vx: float,
+                    episode_s: float | None = None) -> Config:
     e = cfg.env
+    term = e.termination if episode_s is None else dataclasses.replace(e.termination, episode_s=episode_s)
     return dataclasses.replace(cfg, env=dataclasses.replace(
-        e, num_envs=robots, terrain=terrain, level=level,
+        e, num_envs=robots, terrain=terrain, level=level, termination=term,
         randomization=dataclasses.replace(e.randomization, enabled=False),
         commands=dataclasses.replace(e.commands, lin_vel_x=(vx, vx), min_forward=0.0, resample_s=1e9),
         curriculum=dataclasses.replace(e.curriculum, variants=tiles, level_curriculum=False),
@@ -34,8 +36,9 @@ def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: i
 
 @torch.no_grad()
 def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int = 500, tiles: int = 10,
-                      vx: float = 0.8, seed: int = 1, progress: bool = True) -> dict:
-    ecfg = crossing_config(cfg, terrain, level, robots, tiles, vx)
+                      vx: float = 0.8, seed: int = 1, progress: bool = True, episode_s: float | None = None) -> dict:
+    """``episode_s`` shortens the episode (smoke tests); None keeps the training episode length."""
+    ecfg = crossing_config(cfg, terrain, level, robots, tiles, vx, episode_s)
     env = LocomotionEnv(ecfg, seed=seed)
     if hasattr(act, "reset"):
         act.reset()
@@ -94,7 +97,7 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         "success_rate": float(success.float().mean()),
         "traversal_rate": float(traversal.mean()), "traversal_std": float(traversal.std()) if n > 1 else 0.0,
         "mev": float(violations.sum()) / total_td if total_td else 0.0,
-        "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td),
+        "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td), "episode_s": env.max_episode_steps * env.dt,
         "sparse_length_m": float(length.mean()), "per_tile": per_tile,
         **({"mae_cm": 100.0 * mae_sum / mae_count} if mae_count else {}),
     }

@@ -1,0 +1,229 @@
+"""The paper's experiments as commands: the ablation suite runner and the Markdown report.
+
+Suite layout (``--out-dir``, default ``experiments/ablations``):
+    suite.json            the suite's settings; a resumed suite must use the same ones
+    <preset>/             a training run dir (config.json, metrics.jsonl, checkpoint.pt, policy.pt)
+    <preset>/crossing_report.{json,md}   the crossing eval of its final policy (written last: a run with
+                                          it is done and skipped on a rerun)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from sparsewalk.config import ConfigError, get_preset
+
+SUITE = ("proposed", "hmap_gt", "no_adasmpl", "no_ftedge", "no_terprog", "no_trcr", "no_prop", "no_gru",
+         "no_refine", "no_hf")
+"""The paper's proposed method and its nine comparisons (Sec. III-B, Appendix C)."""
+SPARSE = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps")
+PAPER_ROBOTS, PAPER_TILES = 500, 10
+
+
+@dataclasses.dataclass(frozen=True)
+class SuiteSettings:
+    budget: int
+    num_envs: int
+    seed: int
+    levels: tuple[int, ...]
+    robots: int
+    tiles: int
+    variants: int = 4
+    eval_episode_s: float = 20.0
+
+    def iterations(self, cfg) -> int:
+        return max(1, math.ceil(self.budget / (self.num_envs * cfg.ppo.num_steps)))
+
+
+def run_suite(out_dir: str | Path, settings: SuiteSettings, presets: tuple[str, ...] = SUITE,
+              quiet: bool = False) -> list[Path]:
+    """Train and evaluate every preset one after another; done runs are skipped, interrupted ones resume."""
+    from sparsewalk.eval.crossing import evaluate_crossing, write_crossing
+    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+    from sparsewalk.train.trainer import CHECKPOINT, make_trainer
+
+    for p in presets:
+        get_preset(p)  # unknown names fail here, listing the allowed ones
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = out / "suite.json"
+    wanted = dataclasses.asdict(settings) | {"levels": list(settings.levels)}
+    if meta.exists():
+        saved = json.loads(meta.read_text())
+        diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
+        if diff:
+            raise ConfigError(f"{meta} was started with other settings {diff} (saved, requested): use another "
+                              "--out-dir or the same settings to resume")
+    else:
+        meta.write_text(json.dumps(wanted, indent=2) + "\n")
+    done = []
+    bar = tqdm(presets, desc="ablation suite", unit="run", disable=quiet)
+    for name in bar:
+        bar.set_postfix_str(name)
+        run = out / name
+        report = run / "crossing_report.json"
+        if report.exists():
+            done.append(run)
+            continue
+        base = get_preset(name)
+        cfg = dataclasses.replace(
+            base, env=dataclasses.replace(base.env, num_envs=settings.num_envs, curriculum=dataclasses.replace(
+                base.env.curriculum, variants=settings.variants)),
+            train=dataclasses.replace(base.train, run_dir=str(run), seed=settings.seed))
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, max_iterations=settings.iterations(cfg)))
+        t0 = time.time()
+        trainer = make_trainer(cfg, resume=(run / CHECKPOINT).exists(), quiet=quiet)
+        trainer.learn()
+        trainer.env.close()
+        policy, pcfg, _ = load_policy(run / "policy.pt")
+        act = deterministic_actor(policy)
+        rows = [evaluate_crossing(act, pcfg, t, lv, robots=settings.robots, tiles=settings.tiles,
+                                  seed=settings.seed + 1, progress=not quiet, episode_s=settings.eval_episode_s)
+                for t in SPARSE for lv in settings.levels]
+        for r in rows:
+            r["command"] = (f"sparsewalk experiment ablations --budget {settings.budget} --num-envs "
+                            f"{settings.num_envs} --seed {settings.seed}")
+            r["checkpoint"] = str(run / "policy.pt")
+            r["env_steps"] = trainer.env_steps
+            r["suite_wall_s"] = time.time() - t0
+        write_crossing(rows, run / "crossing_report", str(run / "policy.pt"))
+        done.append(run)
+    return done
+
+
+# -- report ------------------------------------------------------------------------------------------
+def _load_run(path: Path) -> dict:
+    cfg_p, met_p, cr_p = path / "config.json", path / "metrics.jsonl", path / "crossing_report.json"
+    if not cfg_p.exists() or not met_p.exists():
+        raise ConfigError(f"{path} is not a training run (no config.json / metrics.jsonl): train one with "
+                          "`sparsewalk train --train.run-dir DIR` or `sparsewalk experiment ablations`")
+    if not cr_p.exists():
+        raise ConfigError(f"{path} has no eval results yet: run `sparsewalk eval --checkpoint {path / 'policy.pt'} "
+                          f"--terrain all --out {path / 'crossing_report'}` first")
+    cfg = json.loads(cfg_p.read_text())
+    metrics = [json.loads(line) for line in met_p.read_text().splitlines() if line.strip()]
+    rows = json.loads(cr_p.read_text())["results"]
+    return {"dir": path, "name": cfg.get("preset", path.name), "config": cfg, "metrics": metrics, "rows": rows}
+
+
+def write_report(run_dirs: list[str | Path], out: str | Path) -> Path:
+    """``out/index.md`` with PNG figures: crossing curves, MEV at the hardest level, reconstruction MAE,
+    the feet-heightmap table and reward curves, each with its provenance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    runs = [_load_run(Path(p)) for p in run_dirs]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = ["# sparsewalk experiment report", ""]
+    md += ["## Provenance", "", "| run | preset | checkpoint | seed | env steps | eval robots x tiles | command |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in runs:
+        last = r["metrics"][-1] if r["metrics"] else {}
+        row0 = r["rows"][0]
+        md.append(f"| `{r['dir']}` | {r['name']} | `{row0.get('checkpoint', r['dir'] / 'policy.pt')}` | "
+                  f"{r['config']['train']['seed']} | {last.get('env_steps', 0):,} | {row0['robots']} x {row0['tiles']} | "
+                  f"`{row0.get('command', 'sparsewalk eval')}` |")
+    small = [r for r in runs if r["rows"][0]["robots"] < PAPER_ROBOTS or r["rows"][0]["tiles"] < PAPER_TILES]
+    short = [r for r in runs if r["rows"][0].get("episode_s", 20.0) < 20.0]
+    note = "; ".join(x for x in (
+        f"fewer robots/tiles than the paper's {PAPER_ROBOTS} x {PAPER_TILES}" if small else "",
+        "episodes shorter than 20 s" if short else "") if x)
+    md.append("")
+
+    # crossing curves: success (lines) and traversal (bars) against level, per terrain type
+    types = [t for t in SPARSE if any(x["terrain"] == t for r in runs for x in r["rows"])]
+    fig, axes = plt.subplots(1, len(types), figsize=(4.2 * len(types), 3.4), squeeze=False)
+    width = 0.8 / max(len(runs), 1)
+    for ax, t in zip(axes[0], types):
+        for k, r in enumerate(runs):
+            xs = sorted((x["level"], x) for x in r["rows"] if x["terrain"] == t)
+            lv = np.array([a for a, _ in xs])
+            ax.bar(lv + (k - (len(runs) - 1) / 2) * width, [x["traversal_rate"] for _, x in xs], width, alpha=0.35,
+                   color=f"C{k}")
+            ax.plot(lv, [x["success_rate"] for _, x in xs], "o-", color=f"C{k}", label=r["name"])
+        ax.set_title(t, fontsize=9)
+        ax.set_xlabel("level")
+        ax.set_ylim(0, 1.05)
+    axes[0][0].set_ylabel("success (lines), traversal (bars)")
+    axes[0][-1].legend(fontsize=7)
+    if note:
+        fig.text(0.5, 0.005, note, ha="center", fontsize=8, color="crimson")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    fig.savefig(out / "crossing.png", dpi=100)
+    plt.close(fig)
+    md += ["## Crossing curves (like Fig. 5)", "", "![crossing](crossing.png)", ""]
+
+    # MEV at the hardest evaluated level
+    md += ["## Edge violations at the hardest level evaluated", "", "| run | " + " | ".join(types) + " |",
+           "| --- |" + " --- |" * len(types)]
+    for r in runs:
+        cells = []
+        for t in types:
+            xs = [x for x in r["rows"] if x["terrain"] == t]
+            top = max(xs, key=lambda x: x["level"]) if xs else None
+            cells.append(f"{top['mev']:.3f} (L{top['level']})" if top else "—")
+        md.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    md.append("")
+
+    # reconstruction MAE per terrain (mean ± std over the levels evaluated)
+    recon = [r for r in runs if any("mae_cm" in x for x in r["rows"])]
+    md += ["## Reconstruction MAE [cm] (like Table 2; mean ± std over the levels evaluated)", ""]
+    if recon:
+        md += ["| run | " + " | ".join(types) + " |", "| --- |" + " --- |" * len(types)]
+        for r in recon:
+            cells = []
+            for t in types:
+                v = [x["mae_cm"] for x in r["rows"] if x["terrain"] == t and "mae_cm" in x]
+                cells.append(f"{np.mean(v):.2f} ± {np.std(v):.2f}" if v else "—")
+            md.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    else:
+        md.append("No run has a reconstructor.")
+    md.append("")
+
+    # feet heightmap ablation (like Table 4)
+    byname = {r["name"]: r for r in runs}
+    md += ["## Feet heightmap (like Table 4): success and MEV at the hardest level evaluated", ""]
+    pair = [byname[n] for n in ("proposed", "no_hf") if n in byname]
+    if len(pair) == 2:
+        md += ["| terrain | success proposed | success no_hf | MEV proposed | MEV no_hf |", "| --- | --- | --- | --- | --- |"]
+        for t in types:
+            tops = [max((x for x in r["rows"] if x["terrain"] == t), key=lambda x: x["level"]) for r in pair]
+            md.append(f"| {t} | {tops[0]['success_rate']:.3f} | {tops[1]['success_rate']:.3f} | "
+                      f"{tops[0]['mev']:.3f} | {tops[1]['mev']:.3f} |")
+    else:
+        md.append("Needs both `proposed` and `no_hf` runs.")
+    md.append("")
+
+    # reward curves
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.4))
+    chosen = [byname[n] for n in ("proposed", "no_adasmpl") if n in byname] or runs
+    for k, r in enumerate(chosen):
+        ms = [m for m in r["metrics"] if "episode/reward" in m]
+        steps = [m["env_steps"] for m in ms]
+        a.plot(steps, [m.get("episode/rew_feet_edge", 0.0) for m in ms], color=f"C{k}", label=r["name"])
+        b.plot(steps, [m["episode/reward"] for m in ms], color=f"C{k}", label=r["name"])
+    a.set_title("r_feetedge per episode", fontsize=9)
+    b.set_title("total episode reward", fontsize=9)
+    for ax in (a, b):
+        ax.set_xlabel("env steps")
+    b.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "rewards.png", dpi=100)
+    plt.close(fig)
+    md += ["## Reward curves (like Fig. 6)", "", "![rewards](rewards.png)", ""]
+    md += ["## Not in this report yet", "",
+           "Reconstruction views (like Fig. 1-B) and per-terrain videos: use `sparsewalk play --show depth` and "
+           "`sparsewalk play --terrain T` on a run's policy for now.", ""]
+    index = out / "index.md"
+    index.write_text("\n".join(md))
+    return index
