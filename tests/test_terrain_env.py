@@ -164,3 +164,22 @@ def test_play_on_a_tile_and_flat_eval_refusal(terrain_cfg, tmp_path, capsys):
     capsys.readouterr()
     assert main(["eval", "--checkpoint", ck, "--episodes", "2", "--quiet"]) == 2
     assert "--terrain TYPE --level L" in capsys.readouterr().err
+
+
+def test_spawn_on_track_starts_on_a_foothold_and_leaves_the_level_alone(terrain_cfg):
+    e = terrain_cfg.env
+    cfg = dataclasses.replace(terrain_cfg, env=dataclasses.replace(
+        e, curriculum=dataclasses.replace(e.curriculum, spawn_on_track=1.0)))
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    q = env.backend.qpos
+    start, end = env.pool.sparse_start[env.tile], env.pool.sparse_end[env.tile]
+    assert bool(((q[:, 0] > start) & (q[:, 0] < end)).all()) and bool(env.on_track.all())
+    # every spawn point is the centre of a foothold: the terrain right under it is a top, not the pit
+    idx, ok = env.sampler.cells(env.tile, q[:, None, :2].float())
+    under = env.pool.heights.view(-1)[idx].squeeze(-1)
+    assert bool(ok.all()) and bool((under > -0.1).all())
+    levels = env.curriculum.level.clone()
+    env._update_curriculum(torch.arange(env.num_envs), env.state)
+    assert torch.equal(env.curriculum.level, levels)
+    env.close()

@@ -297,8 +297,13 @@ class CurriculumConfig:
     """Shares of envs on the sparse types, on gaps and on flat terrain (mixed terrain)."""
     variants: int = 4
     """Random tiles per (type, level)."""
+    spawn_on_track: float = 0.0
+    """Probability that an env starts on a random foothold of the sparse part (centred on a stone or beam at
+    least 0.15 m wide) instead of the start platform; such episodes do not move the level curriculum."""
 
     def __post_init__(self) -> None:
+        _check(0 <= self.spawn_on_track <= 1, "CurriculumConfig.spawn_on_track", self.spawn_on_track,
+               "a probability in [0, 1]")
         _check(0 <= self.max_init_level < NUM_LEVELS, "CurriculumConfig.max_init_level", self.max_init_level,
                f"0-{NUM_LEVELS - 1}")
         _check(0 <= self.p_max <= 1, "CurriculumConfig.p_max", self.p_max, "0 <= p_max <= 1")

@@ -64,6 +64,8 @@ class LocomotionEnv:
         self.pool = self.curriculum = self.sampler = None
         self.tile = torch.zeros(n, dtype=torch.long)
         self.spawn_xy = torch.zeros(n, 2)
+        self.on_track = torch.zeros(n, dtype=torch.bool)
+        """Envs whose episode started on a foothold of the sparse part (``curriculum.spawn_on_track``)."""
         if ec.terrain != "flat":
             from sparsewalk.sensors.heightmap import HeightSampler
             from sparsewalk.terrain.curriculum import TerrainCurriculum
@@ -178,6 +180,7 @@ class LocomotionEnv:
 
     # -- internals --------------------------------------------------------------------------------
     def _update_curriculum(self, ids: torch.Tensor, s: RobotState) -> None:
+        ids = ids[~self.on_track[ids]]  # on-track starts do not move the level curriculum
         pool = self.pool
         tiles = self.tile[ids]
         distance = s.base_pos[ids, 0] - self.spawn_xy[ids, 0]
@@ -294,7 +297,20 @@ class LocomotionEnv:
             self.tile[ids] = tiles
             self.spawn_xy[ids] = self.pool.spawn[tiles]
             qpos[:, :2] = self.spawn_xy[ids]
-        qpos[:, 2] = self.spawn_height
+            qpos[:, 2] = self.spawn_height
+            p_track = self.cfg.env.curriculum.spawn_on_track
+            on_track = torch.rand(k, generator=g) < p_track if p_track > 0 else torch.zeros(k, dtype=torch.bool)
+            self.on_track[ids] = on_track
+            if on_track.any():
+                j = on_track.nonzero().squeeze(-1)
+                t = tiles[j]
+                pick = (torch.rand(len(j), generator=g) * self.pool.num_footholds[t]).long()
+                hold = self.pool.footholds[t, pick]
+                self.spawn_xy[ids[j]] = hold[:, :2]
+                qpos[j, :2] = hold[:, :2]
+                qpos[j, 2] = hold[:, 2] + self.spawn_height
+        else:
+            qpos[:, 2] = self.spawn_height
         qpos[:, 3] = 1.0
         qpos[:, 7:] = torch.maximum(torch.minimum(self.default_pose * joint_scale, self.joint_upper), self.joint_lower)
         qvel = torch.zeros(k, self.backend.nv)
@@ -328,6 +344,7 @@ class LocomotionEnv:
             "history": self.history.clone(),
             "tile": self.tile.clone(),
             "spawn_xy": self.spawn_xy.clone(),
+            "on_track": self.on_track.clone(),
             "curriculum": self.curriculum.state_dict() if self.curriculum is not None else None,
             "depth": self.depth.state_dict() if self.depth is not None else None,
         }
@@ -341,6 +358,7 @@ class LocomotionEnv:
         if self.pool is not None:
             self.tile = st["tile"].clone()
             self.spawn_xy = st["spawn_xy"].clone()
+            self.on_track = st.get("on_track", torch.zeros(self.num_envs, dtype=torch.bool)).clone()
             self.backend.set_models(torch.arange(self.num_envs), [self.pool.models[int(t)] for t in self.tile])
             self.curriculum.load_state_dict(st["curriculum"])
         self.backend.load_state_dict(st["backend"])

@@ -98,6 +98,19 @@ class TerrainPool:
         self.sparse_start = torch.tensor([layout.sparse_start for layout in self.layouts], dtype=torch.float32)
         self.sparse_end = torch.tensor([layout.sparse_end for layout in self.layouts], dtype=torch.float32)
         self.spawn = torch.tensor([layout.spawn for layout in self.layouts], dtype=torch.float32)
+        # footholds of the sparse part (x, y, top) per tile, padded by repeating the first one
+        holds = []
+        for layout in self.layouts:
+            b = np.asarray(layout.boxes).reshape(-1, 6)
+            ok = ((b[:, 0] > layout.sparse_start) & (b[:, 0] < layout.sparse_end) & (b[:, 3] >= 0.15)
+                  & (b[:, 4] >= 0.15) & (np.abs(b[:, 1]) < layout.sparse_width / 2))
+            h = b[ok][:, :3] if ok.any() else np.array([[layout.spawn[0], layout.spawn[1], 0.0]])
+            holds.append(h)
+        K = max(len(h) for h in holds)
+        self.footholds = torch.tensor(np.stack([np.concatenate([h, np.repeat(h[:1], K - len(h), 0)]) for h in holds]),
+                                      dtype=torch.float32)
+        """(P, K, 3) sparse-part footholds [x, y, top] of every tile (spawn points for ``spawn_on_track``)."""
+        self.num_footholds = torch.tensor([len(h) for h in holds])
         self.type_id = torch.tensor([types.index(i.type) for i in self.index])
         self.level = torch.tensor([i.level for i in self.index])
 
