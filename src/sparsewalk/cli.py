@@ -23,9 +23,9 @@ Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
 
 commands:
   train   train a policy (PPO, asymmetric actor-critic); resumable
-  eval    score a checkpoint; last line: vx_err=... yaw_err=... fall_rate=...
+  eval    score a checkpoint: flat tracking, or with --terrain the crossing metrics (success, traversal, MEV, MAE)
   play    roll a checkpoint out and write a video (MP4 or GIF), rendered offscreen
-  bench   throughput benchmarks (env, heightmap, depth); `bench env` last line: env_steps_per_s=... ratio=...
+  bench   throughput benchmarks: env, heightmap, depth, policy, train, deploy (`bench NAME --help`)
   terrain write a picture of one tile (top view, edge masks, body heightmap); last line: sparsity=...
   info    a preset's architecture: parameters of every module
   export  write the deployable ONNX graph of a checkpoint, with its metadata
