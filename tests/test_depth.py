@@ -52,9 +52,7 @@ def test_ray_cast_matches_the_renderer_on_every_terrain(pool, oracle, k):
 def test_the_robot_legs_appear_when_they_swing_into_view(pool, oracle):
     p = pool[-1]  # flat tile
     cam = DepthCamera(CLEAN, p.layouts, p.models[0])
-    bare = DepthCamera(CLEAN, p.layouts, p.models[0])
-    bare.geom_ids, bare.gtypes, bare.gsize, bare.gradius = (a[:0] for a in
-                                                           (bare.geom_ids, bare.gtypes, bare.gsize, bare.gradius))
+    bare = DepthCamera(CLEAN, p.layouts, p.models[0], include_robot=False)
     rng = np.random.default_rng(0)
     tiles = np.zeros(64, dtype=np.int64)
     qpos = sample_poses(p.layouts, tiles, rng, p.models[0].nq, JOINTS)

@@ -91,9 +91,7 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
     qpos = sample_poses(pool.layouts, tiles, rng, pool.models[0].nq, joints)
     cam.render(tiles[:4], qpos[:4])  # compile / load the kernels
     legs, no_legs = [], []
-    bare = DepthCamera(dc, pool.layouts, pool.models[0])
-    bare.geom_ids, bare.gtypes = bare.geom_ids[:0], bare.gtypes[:0]
-    bare.gsize, bare.gradius = bare.gsize[:0], bare.gradius[:0]
+    bare = DepthCamera(dc, pool.layouts, pool.models[0], include_robot=False)
     for _ in range(repeats):
         t = time.perf_counter()
         cam.render(tiles, qpos)
@@ -197,17 +195,12 @@ class _SyntheticRobot:
 
 def bench_deploy(onnx_path, ticks: int = 2000, warmup: int = 100) -> dict:
     """Whole runner ticks (sensor reads, o_t, depth preprocessing, ONNX, safety, write) on one core."""
-    import os
-
     from sparsewalk.deploy.runner import PolicyRunner, load_graph
+    from sparsewalk.deploy.runtime import one_core, tick_stats
 
     _, meta = load_graph(onnx_path)
-    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
-    if cores:
-        os.sched_setaffinity(0, {min(cores)})
-    try:
-        robot = _SyntheticRobot(meta["control_hz"])
-        runner = PolicyRunner(onnx_path, robot)
+    with one_core():
+        runner = PolicyRunner(onnx_path, _SyntheticRobot(meta["control_hz"]))
         times = []
         for k in range(warmup + ticks):
             t = time.perf_counter()
@@ -217,9 +210,4 @@ def bench_deploy(onnx_path, ticks: int = 2000, warmup: int = 100) -> dict:
                 raise RuntimeError(f"synthetic robot stopped: {res.reason}")
             if k >= warmup:
                 times.append(dt)
-    finally:
-        if cores:
-            os.sched_setaffinity(0, cores)
-    times.sort()
-    q = lambda f: times[min(len(times) - 1, int(f * len(times)))]  # noqa: E731
-    return {"median_ms": statistics.median(times), "p90_ms": q(0.9), "p99_ms": q(0.99), "max_ms": times[-1]}
+    return tick_stats(times)

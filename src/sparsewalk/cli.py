@@ -725,17 +725,13 @@ def _bench_deploy(argv: list[str]) -> int:
 
 def _export_untrained(preset: str, out: Path) -> Path:
     from sparsewalk.deploy.export import export_onnx
-    from sparsewalk.env.observations import obs_dims
     from sparsewalk.models.paper import PaperPolicy
 
     cfg = get_preset(preset)
     if cfg.model.kind != "paper":
         raise ConfigError(f"this benchmark times the paper model's graph; preset {preset!r} is {cfg.model.kind!r}: "
                           "pass --onnx or a paper preset (e.g. proposed)")
-    dc = cfg.env.depth
-    policy = PaperPolicy(cfg.model, cfg.env.obs.history, obs_dims(cfg.env)[1], (dc.frames, dc.height, dc.width),
-                         cfg.ppo.actor_hidden, cfg.ppo.critic_hidden)
-    return export_onnx(policy, cfg, out)
+    return export_onnx(PaperPolicy.from_config(cfg), cfg, out)
 
 
 def _experiment(argv: list[str]) -> int:
@@ -788,8 +784,7 @@ def _info(argv: list[str]) -> int:
         from sparsewalk.models.paper import PaperPolicy
 
         dc = cfg.env.depth
-        policy = PaperPolicy(cfg.model, cfg.env.obs.history, critic_dim, (dc.frames, dc.height, dc.width),
-                             p.actor_hidden, p.critic_hidden)
+        policy = PaperPolicy.from_config(cfg)
         blocks = policy.modules_by_block()
         inputs = (f"depth {dc.frames}x{dc.height}x{dc.width}" if dc.enabled else "no depth") + \
             f", o^H1 {actor_dim}, critic [o_t, s_t] {critic_dim}; map source: {cfg.model.map_source}"

@@ -4,7 +4,6 @@ deterministic replay of recorded sensor logs. A real robot's adapter implements 
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from pathlib import Path
 
@@ -125,9 +124,9 @@ class SimRobot:
             c = d.contact[k]
             if self.torso_geom in (c.geom1, c.geom2):
                 return True
-        w, x, y, z = d.qpos[3:7]
-        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        from sparsewalk.deploy.runner import roll_pitch
+
+        roll, pitch = roll_pitch(d.qpos[3:7])
         return d.qpos[2] < -0.1 or abs(roll) > 0.8 or abs(pitch) > 1.0
 
     def close(self) -> None:

@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from sparsewalk.algo.paper_ppo import targets_from_critic
 from sparsewalk.config import Config
 from sparsewalk.env import LocomotionEnv
 
@@ -59,8 +60,6 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         a = act(obs)
         recon = getattr(act, "last_map", None)
         if recon is not None:  # reconstruction error of robots still crossing, at the state the obs shows
-            from sparsewalk.algo.paper_ppo import targets_from_critic
-
             err = (recon - targets_from_critic(obs["critic"])["hb"]).abs().mean((1, 2))
             mae_sum += torch.where(live, err, torch.zeros(())).sum().item()
             mae_count += int(live.sum())

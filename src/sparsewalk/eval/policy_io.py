@@ -32,9 +32,7 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
     if cfg.model.kind == "paper":
         from sparsewalk.models.paper import PaperPolicy
 
-        dc = cfg.env.depth
-        policy = PaperPolicy(cfg.model, cfg.env.obs.history, critic_dim, (dc.frames, dc.height, dc.width),
-                             p.actor_hidden, p.critic_hidden, p.init_noise_std)
+        policy = PaperPolicy.from_config(cfg)
     else:
         policy = ActorCritic(actor_dim, critic_dim, 12, p.actor_hidden,
                              p.critic_hidden, p.init_noise_std, p.normalize_obs)

@@ -257,6 +257,16 @@ class PaperPolicy(nn.Module):
         self.critic = mlp(critic_dim, critic_hidden, 1)
         self.log_std = nn.Parameter(torch.full((12,), float(torch.log(torch.tensor(init_noise_std)))))
 
+    @classmethod
+    def from_config(cls, cfg) -> "PaperPolicy":
+        """The policy a :class:`~sparsewalk.config.Config` describes (model, o_t history, critic input, depth
+        frames, PPO network sizes)."""
+        from sparsewalk.env.observations import obs_dims
+
+        dc, p = cfg.env.depth, cfg.ppo
+        return cls(cfg.model, cfg.env.obs.history, obs_dims(cfg.env)[1], (dc.frames, dc.height, dc.width),
+                   p.actor_hidden, p.critic_hidden, p.init_noise_std)
+
     def initial_state(self, batch: int) -> dict[str, torch.Tensor]:
         return {"prop": torch.zeros(batch, HIDDEN), "trcr": torch.zeros(batch, HIDDEN)}
 

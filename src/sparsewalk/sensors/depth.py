@@ -140,13 +140,15 @@ def robot_geoms(model: mujoco.MjModel) -> np.ndarray:
 class DepthCamera:
     """Batched ray-cast depth images of envs standing on the tiles of a :class:`TerrainPool`."""
 
-    def __init__(self, cfg: DepthConfig, layouts, robot_model: mujoco.MjModel) -> None:
+    def __init__(self, cfg: DepthConfig, layouts, robot_model: mujoco.MjModel, include_robot: bool = True) -> None:
+        """``include_robot=False`` leaves the robot's own geoms out (to measure what they cost)."""
         self.cfg = cfg
         self.dirs = pixel_directions(cfg)
         self.rays = TerrainRays(layouts)
         self.model = robot_model
         self.data = mujoco.MjData(robot_model)
-        self.geom_ids = robot_geoms(robot_model)
+        ids = robot_geoms(robot_model)
+        self.geom_ids = ids if include_robot else ids[:0]
         m = robot_model
         self.gtypes = np.asarray([_GEOM_KIND[int(m.geom_type[g])] for g in self.geom_ids], dtype=np.int64)
         self.gsize = m.geom_size[self.geom_ids].astype(np.float64).copy()

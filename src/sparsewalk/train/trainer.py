@@ -300,9 +300,7 @@ class PaperTrainer(Trainer):
         dc = cfg.env.depth
         self.depth_shape = (dc.frames, dc.height, dc.width) if dc.enabled else None
         p = cfg.ppo
-        self.policy = PaperPolicy(cfg.model, cfg.env.obs.history, env.critic_obs_dim,
-                                  self.depth_shape or (dc.frames, dc.height, dc.width), p.actor_hidden,
-                                  p.critic_hidden, p.init_noise_std)
+        self.policy = PaperPolicy.from_config(cfg)
         self.ppo = PaperPPO(self.policy, p, cfg.model)
         foot_dim = 100 if cfg.model.foot_target == "heightmap" else 4
         self.storage = SequenceStorage(p.num_steps, env.num_envs, env.policy_obs_dim, env.critic_obs_dim,
@@ -352,7 +350,7 @@ class PaperTrainer(Trainer):
     def collect(self) -> dict[str, float]:
         from sparsewalk.algo.paper_ppo import targets_from_critic
 
-        env, pol, st, gamma = self.env, self.policy, self.storage, self.cfg.ppo.gamma
+        env, pol, st = self.env, self.policy, self.storage
         st.clear()
         pol.eval()
         env.set_iteration(self.iteration)
@@ -393,7 +391,7 @@ class PaperTrainer(Trainer):
             self.hidden = {k: v * keep for k, v in out["state"].items()}
             self.obs = res.obs
         last_values = pol.value(self.obs["critic"])
-        st.advantages, st.returns = compute_gae(st.rewards, st.values, st.dones, last_values, gamma,
+        st.advantages, st.returns = compute_gae(st.rewards, st.values, st.dones, last_values, self.cfg.ppo.gamma,
                                                 self.cfg.ppo.lam)
         depth_s = (env.depth.seconds - depth_s0) if env.depth is not None else 0.0
         return {"collect/step_reward": st.rewards.mean().item(), "adasmpl/p_smpl": self.adasmpl.p,
