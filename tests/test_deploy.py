@@ -76,20 +76,96 @@ def test_a_mismatched_robot_is_refused_at_start_up(paper_onnx, tiny_run_policy, 
         runner(paper_onnx, FakeRobot(joint_names=swapped))
     with pytest.raises(DeployError, match="control rate mismatch: the policy was trained at 50 Hz"):
         runner(paper_onnx, FakeRobot(hz=100.0))
-    # a graph that needs ground-truth heightmaps cannot run on a robot
+    # a graph that needs ground-truth heightmaps cannot run on an adapter without a mapping source
+    with pytest.raises(DeployError, match="has no read_heightmaps"):
+        runner(hmap_onnx(tiny_run_policy, tmp_path)[0], FakeRobot(depth=False))
+
+
+def hmap_onnx(tiny_run_policy, tmp_path):
+    """An untrained small MLP over [history, H^b, H^f] (the hmap_gt graph), exported."""
+    from sparsewalk.algo.actor_critic import ActorCritic
     from sparsewalk.deploy.export import export_onnx
+    from sparsewalk.env.observations import obs_dims
     from sparsewalk.eval.policy_io import load_policy
 
-    policy, cfg, _ = load_policy(tiny_run_policy)
-    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, policy_heightmaps=True, terrain="gaps",
-                                                           privileged_heightmaps=True))
-    from sparsewalk.algo.actor_critic import ActorCritic
-    from sparsewalk.env.observations import obs_dims
-
+    _, cfg, _ = load_policy(tiny_run_policy)
+    cfg = dataclasses.replace(cfg, preset="hmap_gt", env=dataclasses.replace(
+        cfg.env, policy_heightmaps=True, terrain="gaps", privileged_heightmaps=True))
     a, c = obs_dims(cfg.env)
-    hm = export_onnx(ActorCritic(a, c, 12, (32, 32), (32, 32)), cfg, tmp_path / "hm.onnx")
-    with pytest.raises(DeployError, match="which a robot does not have"):
-        runner(hm, FakeRobot(depth=False))
+    torch = pytest.importorskip("torch")
+    torch.manual_seed(0)
+    policy = ActorCritic(a, c, 12, (32, 32), (32, 32))
+    path = export_onnx(policy, cfg, tmp_path / "hm.onnx")
+    return str(path), policy, cfg
+
+
+def test_hmap_gt_graph_takes_the_heightmaps_from_the_adapter(tiny_run_policy, tmp_path):
+    from sparsewalk.config import TerrainConfig
+    from sparsewalk.deploy.adapters import RecordingRobot, ReplayRobot, SimRobot
+    from sparsewalk.deploy.export import max_abs_difference, read_metadata
+    from sparsewalk.terrain.generators import generate
+
+    path, policy, cfg = hmap_onnx(tiny_run_policy, tmp_path)
+    assert max_abs_difference(policy, cfg, path) <= 1e-4
+    meta = read_metadata(path)
+    assert meta["heightmaps"]["body"]["shape"] == [33, 17] and meta["heightmaps"]["feet"]["shape"] == [4, 5, 5]
+    layout = generate("stepping_stones_low", 2, TerrainConfig(), np.random.default_rng(0))
+    sim = RecordingRobot(SimRobot(layout, meta, seed=0))
+    r = runner(path, sim)
+    for k in range(10):
+        res = r.tick()
+        assert not res.stopped, res.reason
+        sim.wait_until((k + 1) * 0.02)
+    log = sim.save(tmp_path / "log.npz")
+    replay = ReplayRobot(log)
+    r2 = runner(path, replay)
+    while not replay.done:
+        assert not r2.tick().stopped
+    np.testing.assert_array_equal(np.stack(replay.targets), np.stack(sim.log["targets"]))
+    # stale maps stop the robot
+    sim2 = SimRobot(layout, meta, seed=0)
+    fresh = sim2.read_heightmaps
+    sim2.read_heightmaps = lambda: dataclasses.replace(fresh(), stamp=-1.0)
+    res = runner(path, sim2).tick()
+    assert res.stopped and "stale heightmaps" in res.reason
+
+
+def test_sim_adapter_heightmaps_agree_with_the_training_sampler(tiny_run_policy, tmp_path):
+    """The sim adapter's exact box heights and the training sampler's 2 cm raster agree away from edges."""
+    import mujoco
+    import torch
+
+    from sparsewalk.config import TerrainConfig
+    from sparsewalk.deploy.adapters import SimRobot
+    from sparsewalk.deploy.export import read_metadata
+    from sparsewalk.sensors.heightmap import HeightSampler
+    from sparsewalk.terrain.generators import generate
+
+    path, _, _ = hmap_onnx(tiny_run_policy, tmp_path)
+    meta = read_metadata(path)
+    rng = np.random.default_rng(3)
+    close, total = 0, 0
+    for kind in ("stepping_stones_low", "balance_beams", "stepping_beams", "gaps"):
+        layout = generate(kind, 6, TerrainConfig(), rng)
+        sim = SimRobot(layout, meta, seed=1)
+        sampler = HeightSampler(torch.from_numpy(layout.heights)[None], torch.tensor([-layout.pit_depth]),
+                                layout.resolution, layout.width)
+        for _ in range(5):
+            d = sim.data
+            d.qpos[0] = rng.uniform(layout.sparse_start, layout.sparse_end)
+            d.qpos[1] = rng.uniform(-0.3, 0.3)
+            yaw = rng.uniform(-0.5, 0.5)
+            d.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            mujoco.mj_forward(sim.model, d)
+            got = sim.read_heightmaps()
+            feet = torch.tensor(d.site_xpos[sim.foot_sites, :2], dtype=torch.float32)[None]
+            ref = sampler.maps(torch.zeros(1, dtype=torch.long), torch.tensor(d.qpos[None, :3], dtype=torch.float32),
+                               torch.tensor([yaw], dtype=torch.float32), feet)[0].numpy()
+            mine = np.concatenate([got.body.ravel(), got.feet.ravel()])
+            close += int(np.sum(np.abs(mine - ref) < 0.02))
+            total += mine.size
+        sim.close()
+    assert close / total >= 0.95, close / total
 
 
 def test_targets_are_clipped_to_the_joint_limits_and_actions_to_the_trained_range(paper_onnx):

@@ -10,7 +10,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sparsewalk.deploy.interface import DepthFrame, Imu, Joints, RobotInfo
+from sparsewalk.deploy.interface import DepthFrame, Heightmaps, Imu, Joints, RobotInfo
 from sparsewalk.robots import lite3
 
 
@@ -18,7 +18,9 @@ class SimRobot:
     """The Lite3 on one terrain tile in a MuJoCo simulation set up unlike training, on purpose:
     a 2 ms physics step (training: 5 ms), link masses scaled by U(mass_scale) and friction drawn from
     ``friction``, the joint targets applied ``delay_s`` late, and depth rendered by ``mujoco.Renderer``
-    (not the training ray caster) at the policy's rate, delivered ``depth_latency_s`` late."""
+    (not the training ray caster) at the policy's rate, delivered ``depth_latency_s`` late. For policies
+    that take ground-truth heightmaps (hmap_gt), :meth:`read_heightmaps` plays the part of a MoCap-based
+    map: exact heights of the simulated boxes, not the training sampler's 2 cm raster."""
 
     def __init__(self, layout, meta: dict, seed: int = 0, dt: float = 0.002, delay_s: float = 0.01,
                  mass_scale: tuple[float, float] = (0.9, 1.1), friction: tuple[float, float] = (0.6, 1.2),
@@ -43,6 +45,8 @@ class SimRobot:
         mujoco.mj_forward(m, d)
         self.pending: deque[tuple[float, np.ndarray]] = deque()
         self.torso_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "torso")
+        self._terrain = TerrainHeights(m)
+        self.foot_sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_foot_site") for leg in lite3.LEG_NAMES]
         self.depth_cfg = None
         if "depth" in meta:
             from sparsewalk.config import DepthConfig
@@ -82,6 +86,29 @@ class SimRobot:
 
     def read_depth(self) -> DepthFrame | None:
         return self.latest if self.depth_cfg is not None else None
+
+    def read_heightmaps(self) -> Heightmaps | None:
+        """H^b and H^f at the current pose, on the grids of the policy's ``heightmaps`` metadata."""
+        hm = self.meta.get("heightmaps")
+        if hm is None:
+            return None
+        d = self.data
+        base = d.qpos[:3]
+        w, x, y, z = d.qpos[3:7]
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        c, s = np.cos(yaw), np.sin(yaw)
+        b, f = hm["body"], hm["feet"]
+        gx, gy = np.meshgrid(np.linspace(*b["x"], b["shape"][0]), np.linspace(*b["y"], b["shape"][1]), indexing="ij")
+        r = np.linspace(-f["half"], f["half"], f["shape"][1])
+        fx, fy = np.meshgrid(r, r, indexing="ij")
+        feet = d.site_xpos[self.foot_sites, :2]
+        px = np.concatenate([base[0] + c * gx.ravel() - s * gy.ravel(),
+                             (feet[:, 0:1] + c * fx.ravel() - s * fy.ravel()).ravel()])
+        py = np.concatenate([base[1] + s * gx.ravel() + c * gy.ravel(),
+                             (feet[:, 1:2] + s * fx.ravel() + c * fy.ravel()).ravel()])
+        h = np.clip(self._terrain(px, py) - base[2], *hm["clip"])
+        nb = gx.size
+        return Heightmaps(h[:nb].reshape(b["shape"]), h[nb:].reshape(f["shape"]), self.now())
 
     def write_targets(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
         self.pending.append((self.now() + self.delay, (np.asarray(targets).copy(), kp.copy(), kd.copy())))
@@ -134,12 +161,33 @@ class SimRobot:
             self.renderer.close()
 
 
+class TerrainHeights:
+    """Exact terrain heights of a tile model: the highest top of the static, colliding, axis-aligned boxes
+    over each point, else the floor plane (the pit)."""
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        static = model.geom_bodyid == 0
+        box = static & (model.geom_type == mujoco.mjtGeom.mjGEOM_BOX) & (model.geom_contype != 0)
+        plane = np.flatnonzero(static & (model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE))
+        pos, size = model.geom_pos[box], model.geom_size[box]
+        self.lo, self.hi = pos[:, :2] - size[:, :2], pos[:, :2] + size[:, :2]
+        self.top = pos[:, 2] + size[:, 2]
+        self.floor = float(model.geom_pos[plane[0], 2]) if len(plane) else -np.inf
+
+    def __call__(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        inside = ((x[:, None] >= self.lo[:, 0]) & (x[:, None] <= self.hi[:, 0]) &
+                  (y[:, None] >= self.lo[:, 1]) & (y[:, None] <= self.hi[:, 1]))
+        return np.max(np.where(inside, self.top, self.floor), axis=1, initial=self.floor)
+
+
 class RecordingRobot:
     """Wraps an adapter and records every reading and every command, for :class:`ReplayRobot`."""
 
     def __init__(self, robot) -> None:
         self.robot = robot
-        self.log: dict[str, list] = {"now": [], "imu": [], "joints": [], "depth": [], "targets": []}
+        self.log: dict[str, list] = {"now": [], "imu": [], "joints": [], "depth": [], "maps": [], "targets": []}
+        if callable(getattr(robot, "read_heightmaps", None)):  # only then: the runner checks for it
+            self.read_heightmaps = self._read_heightmaps
 
     def info(self) -> RobotInfo:
         return self.robot.info()
@@ -164,6 +212,11 @@ class RecordingRobot:
         self.log["depth"].append(r)
         return r
 
+    def _read_heightmaps(self) -> Heightmaps | None:
+        r = self.robot.read_heightmaps()
+        self.log["maps"].append(r)
+        return r
+
     def write_targets(self, targets, kp, kd) -> None:
         self.log["targets"].append(np.asarray(targets).copy())
         self.robot.write_targets(targets, kp, kd)
@@ -176,7 +229,8 @@ class RecordingRobot:
 
     def save(self, path: str | Path) -> Path:
         """An .npz log: per tick the clock, IMU (ang_vel, quat, stamp), joints (pos, vel, stamp), the depth
-        frames (stored once each, with their intrinsics and stamps) and the commanded targets."""
+        frames (stored once each, with their intrinsics and stamps), the heightmaps when the policy reads
+        them, and the commanded targets."""
         frames, index, seen = [], [], {}
         for f in self.log["depth"]:
             if f is None:
@@ -188,6 +242,11 @@ class RecordingRobot:
                 frames.append(f)
             index.append(seen[key])
         info = self.robot.info()
+        maps = {}
+        if self.log["maps"] and all(m is not None for m in self.log["maps"]):
+            maps = {"maps_body": np.stack([m.body for m in self.log["maps"]]),
+                    "maps_feet": np.stack([m.feet for m in self.log["maps"]]),
+                    "maps_stamp": np.asarray([m.stamp for m in self.log["maps"]])}
         path = Path(path)
         np.savez_compressed(
             path, now=np.asarray(self.log["now"]), imu=np.asarray(self.log["imu"]), joints=np.asarray(self.log["joints"]),
@@ -195,7 +254,7 @@ class RecordingRobot:
             depth=np.stack([f.depth for f in frames]) if frames else np.zeros((0, 1, 1), np.float32),
             depth_meta=np.asarray([[f.fx, f.fy, f.cx, f.cy, f.stamp] for f in frames]).reshape(-1, 5),
             targets=np.asarray(self.log["targets"]), joint_names=np.asarray(info.joint_names),
-            control_hz=np.asarray(info.control_hz))
+            control_hz=np.asarray(info.control_hz), **maps)
         return path
 
 
@@ -209,7 +268,9 @@ class ReplayRobot:
                                     "--record LOG.npz`")
         z = np.load(path, allow_pickle=False)
         self.z = {k: z[k] for k in z.files}
-        self.k = {"now": 0, "imu": 0, "joints": 0, "depth": 0}
+        self.k = {"now": 0, "imu": 0, "joints": 0, "depth": 0, "maps": 0}
+        if "maps_body" in self.z:
+            self.read_heightmaps = self._read_heightmaps
         self.targets: list[np.ndarray] = []
         self.ticks = len(self.z["imu"])
 
@@ -238,6 +299,10 @@ class ReplayRobot:
             return None
         fx, fy, cx, cy, stamp = self.z["depth_meta"][j]
         return DepthFrame(self.z["depth"][j], fx, fy, cx, cy, float(stamp))
+
+    def _read_heightmaps(self) -> Heightmaps:
+        i = self._next("maps")
+        return Heightmaps(self.z["maps_body"][i], self.z["maps_feet"][i], float(self.z["maps_stamp"][i]))
 
     def write_targets(self, targets, kp, kd) -> None:
         self.targets.append(np.asarray(targets).copy())

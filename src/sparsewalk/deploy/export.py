@@ -6,8 +6,13 @@ Paper model graph:
             first; h_prop (B, 128), h_trcr (B, 128) recurrent states (zeros at start-up)
     outputs joint_targets (B, 12) [rad] for the PD controllers; heightmap (B, 33, 17) the reconstruction
             (when the model has one); h_prop_out, h_trcr_out the new recurrent states
-MLP model graph:
-    inputs  obs (B, D) the actor input; outputs joint_targets (B, 12).
+MLP model graph, blind:
+    inputs  obs (B, H1*45) the o_t history; outputs joint_targets (B, 12).
+MLP model graph with ground-truth heightmaps (preset hmap_gt):
+    inputs  history (B, H1*45); body_map (B, 33, 17) H^b; foot_maps (B, 4, 5, 5) H^f (grids, frame and height
+            reference in the ``heightmaps`` metadata); outputs joint_targets (B, 12). The maps come from a
+            mapping source outside the policy (MoCap and a terrain model on a real robot, the terrain itself
+            in the sim-to-sim adapter), as in the paper's HMap GT.
 Metadata (``metadata_props``, each value JSON): see :func:`metadata`.
 """
 
@@ -52,6 +57,14 @@ class MLPGraph(nn.Module):
         return self.default_pose + lite3.ACTION_SCALE * self.policy.action_mean(obs).clamp(-self.clip, self.clip)
 
 
+class HeightmapMLPGraph(MLPGraph):
+    """The MLP actor over [history, H^b, H^f], with the maps as separate, shaped inputs."""
+
+    def forward(self, history, body_map, foot_maps):
+        n = history.shape[0]
+        return super().forward(torch.cat([history, body_map.reshape(n, -1), foot_maps.reshape(n, -1)], -1))
+
+
 def metadata(cfg: Config) -> dict:
     """Everything the runner needs besides the weights (values are JSON-serialisable)."""
     from sparsewalk.env.observations import PROPRIO_DIM, proprio_scales
@@ -83,6 +96,17 @@ def metadata(cfg: Config) -> dict:
             "near": dc.near, "far": dc.far, "mount_pos": list(dc.mount_pos), "mount_pitch_deg": dc.mount_pitch_deg,
             "preprocess": "invalid (0, nan, inf) -> far; clip [near, far]; (d - near) / (far - near) - 0.5",
         }
+    if cfg.model.kind == "mlp" and e.policy_heightmaps:
+        from sparsewalk.sensors import heightmap as hm
+
+        meta["heightmaps"] = {
+            "body": {"shape": list(hm.BODY_SHAPE), "x": list(hm.BODY_X), "y": list(hm.BODY_Y), "res": hm.BODY_RES,
+                     "order": "x-major: [i, j] at x = x0 + res i, y = y0 + res j, yaw-aligned base frame"},
+            "feet": {"shape": [4, *hm.FOOT_SHAPE], "half": hm.FOOT_HALF, "res": hm.BODY_RES,
+                     "order": "per foot in joint_names leg order, x-major around the foot centre, yaw-aligned"},
+            "reference": "terrain height minus base height, h(p) - z_base [m]",
+            "clip": list(hm.HEIGHT_CLIP),
+        }
     return meta
 
 
@@ -92,6 +116,13 @@ def graph_inputs(policy, cfg: Config, batch: int = 1) -> tuple[nn.Module, tuple,
     from sparsewalk.env.observations import obs_dims
 
     if isinstance(policy, ActorCritic):
+        if cfg.env.policy_heightmaps:
+            from sparsewalk.sensors.heightmap import BODY_SHAPE, FOOT_SHAPE
+
+            ex = (torch.zeros(batch, cfg.env.obs.history * 45), torch.zeros(batch, *BODY_SHAPE),
+                  torch.zeros(batch, 4, *FOOT_SHAPE))
+            return (HeightmapMLPGraph(policy, cfg.env.action_clip), ex, ["history", "body_map", "foot_maps"],
+                    ["joint_targets"])
         return (MLPGraph(policy, cfg.env.action_clip), (torch.zeros(batch, obs_dims(cfg.env)[0]),), ["obs"],
                 ["joint_targets"])
     dc = cfg.env.depth
@@ -156,6 +187,6 @@ def max_abs_difference(policy, cfg: Config, path: str | Path, batch: int = 8, st
         ref = ref if isinstance(ref, tuple) else (ref,)
         got = sess.run(outputs, {n: x.numpy() for n, x in zip(inputs, xs)})
         worst = max(worst, max(float(np.abs(r.numpy() - o).max()) for r, o in zip(ref, got)))
-        if len(inputs) > 1:
+        if "h_prop" in inputs:
             state = [torch.from_numpy(got[-2]), torch.from_numpy(got[-1])]
     return worst if math.isfinite(worst) else float("inf")

@@ -45,6 +45,19 @@ class DepthFrame:
 
 
 @dataclass
+class Heightmaps:
+    """Terrain heights around the robot from a mapping source outside the policy (MoCap plus a terrain
+    model on a real robot), for policies trained on ground-truth maps (preset hmap_gt). Grids, frame and
+    height reference follow the policy's ``heightmaps`` metadata."""
+
+    body: np.ndarray
+    """(33, 17) H^b: x-major, yaw-aligned base frame, h(p) - z_base [m]."""
+    feet: np.ndarray
+    """(4, 5, 5) H^f around each foot, in the policy's leg order."""
+    stamp: float
+
+
+@dataclass
 class RobotInfo:
     joint_names: list[str]
     control_hz: float
@@ -66,6 +79,10 @@ class RobotInterface(Protocol):
 
     def read_depth(self) -> DepthFrame | None:
         """The latest depth frame (None if the robot has no camera or none has arrived yet)."""
+
+    # Optional: only policies trained on ground-truth heightmaps (hmap_gt) call it; an adapter without a
+    # mapping source leaves it out and such a policy is refused at start-up.
+    # def read_heightmaps(self) -> Heightmaps | None: ...
 
     def write_targets(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
         """PD joint-position targets (12,) [rad] with gains (12,) [N m/rad], [N m s/rad]."""

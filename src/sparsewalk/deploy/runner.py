@@ -6,8 +6,11 @@ the graph with the recurrent states of the previous tick, clip and write the joi
 PD gains. Depth frames are cropped to the trained field of view, resized (nearest) to the trained
 resolution, clipped and normalised as in training; the graph sees the latest ``frames`` of them.
 
+Policies trained on ground-truth heightmaps (hmap_gt) also read H^b and H^f each tick from the adapter's
+optional ``read_heightmaps()``.
+
 Safety (each stops the robot in damping mode, for good): roll or pitch beyond the limits; proprioception
-older than ``stale_proprio_s``; NaN or Inf in any input or output. A depth frame older than
+older than ``stale_proprio_s`` (heightmaps older than ``stale_map_s``); NaN or Inf in any input or output. A depth frame older than
 ``stale_depth_s`` keeps the last frames and warns. Joint targets are clipped to the joint limits and
 actions to the trained range.
 """
@@ -98,6 +101,8 @@ class SafetyConfig:
     """Stop when the IMU or joint reading is older than this [s]."""
     stale_depth_s: float = 0.3
     """Warn (and keep the last frames) when the depth frame is older than this [s]."""
+    stale_map_s: float = 0.1
+    """Stop when the ground-truth heightmaps (hmap_gt policies only) are older than this [s]."""
 
 
 @dataclass
@@ -147,9 +152,18 @@ class PolicyRunner:
             if d is None or list(shape[1:]) != [d["frames"], d["height"], d["width"]]:
                 raise DeployError(f"depth shape mismatch: the graph takes {shape[1:]}, the metadata says "
                                   f"{None if d is None else [d['frames'], d['height'], d['width']]}")
+        elif self.inputs == ["history", "body_map", "foot_maps"]:
+            if "heightmaps" not in m:
+                raise DeployError("this graph takes heightmaps but its metadata has no 'heightmaps' grid "
+                                  "description: re-export it with `sparsewalk export`")
+            if not callable(getattr(self.robot, "read_heightmaps", None)):
+                raise DeployError(f"this policy (preset {m.get('preset', '?')!r}) takes ground-truth heightmaps "
+                                  "H^b and H^f, and this robot adapter has no read_heightmaps() (a mapping source "
+                                  "such as MoCap plus a terrain model); the sim adapter has one, or deploy a "
+                                  "policy with a reconstructor (e.g. proposed)")
         elif self.inputs != ["obs"] or self.sess.get_inputs()[0].shape[1] != m["history"] * 45:
-            raise DeployError(f"this graph (inputs {self.inputs}) needs more than proprioception and depth (e.g. "
-                              "ground-truth heightmaps), which a robot does not have")
+            raise DeployError(f"this graph (inputs {self.inputs}) needs inputs the runner does not know how to "
+                              "feed: export it with `sparsewalk export`")
 
     def stop(self, reason: str) -> TickResult:
         if not self.stopped:
@@ -202,6 +216,22 @@ class PolicyRunner:
             feeds["depth"] = self.frames[None].astype(np.float32)
             feeds["history"] = self.history.reshape(1, -1).astype(np.float32)
             feeds.update(self.states)
+        elif "body_map" in self.inputs:
+            maps = r.read_heightmaps()
+            if maps is None:
+                return self.stop("no heightmap yet")
+            if now - maps.stamp > s.stale_map_s:
+                return self.stop(f"stale heightmaps: {now - maps.stamp:.3f} s old (limit {s.stale_map_s} s)")
+            hm = self.meta["heightmaps"]
+            if list(np.shape(maps.body)) != hm["body"]["shape"] or list(np.shape(maps.feet)) != hm["feet"]["shape"]:
+                return self.stop(f"heightmap shapes {np.shape(maps.body)}, {np.shape(maps.feet)}; the policy "
+                                 f"takes {hm['body']['shape']}, {hm['feet']['shape']}")
+            if not (np.all(np.isfinite(maps.body)) and np.all(np.isfinite(maps.feet))):
+                return self.stop("non-finite heightmap")
+            lo, hi = hm["clip"]
+            feeds["history"] = self.history.reshape(1, -1).astype(np.float32)
+            feeds["body_map"] = np.clip(maps.body, lo, hi)[None].astype(np.float32)
+            feeds["foot_maps"] = np.clip(maps.feet, lo, hi)[None].astype(np.float32)
         else:
             feeds["obs"] = self.history.reshape(1, -1).astype(np.float32)
         out = dict(zip(self.outputs, self.sess.run(self.outputs, feeds)))
