@@ -26,12 +26,25 @@ def test_tiny_suite_runs_skips_done_runs_and_reports(tmp_path, capsys):
     assert "other settings" in capsys.readouterr().err
 
     rep = tmp_path / "report"
-    assert main(["report", str(out / "proposed"), str(out / "hmap_gt"), "--out", str(rep)]) == 0
+    assert main(["report", str(out / "proposed"), str(out / "hmap_gt"), "--out", str(rep), "--view-moments", "2",
+                 "--view-every-s", "0.2", "--video-s", "0.4"]) == 0
     text = (rep / "index.md").read_text()
     for needle in ("## Provenance", "crossing.png", "## Edge violations", "## Reconstruction MAE", "rewards.png",
-                   "sparsewalk experiment ablations --budget 96"):
+                   "sparsewalk experiment ablations --budget 96", "recon_views.png", "## Videos"):
         assert needle in text
-    assert (rep / "crossing.png").stat().st_size > 1000 and (rep / "rewards.png").stat().st_size > 1000
+    for f in ("crossing.png", "rewards.png", "recon_views.png"):
+        assert (rep / f).stat().st_size > 1000, f
+    from PIL import Image
+
+    for t in ("stepping_stones_low", "balance_beams", "stepping_beams", "gaps"):
+        gif = rep / f"video_{t}.gif"
+        if gif.exists():  # a robot that falls at once gets a line instead of a clip
+            assert Image.open(gif).n_frames >= 2
+        else:
+            assert f"**{t}**: no video" in text
+    capsys.readouterr()
+    assert main(["report", str(out / "proposed"), "--out", str(rep), "--video-s", "0"]) == 2
+    assert "--video-s" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("make, needle", [

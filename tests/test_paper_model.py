@@ -22,6 +22,11 @@ ABLATION_DIFFS = {
 }
 
 
+# HMap GT is the upper bound of Zhang et al. 2023 (the paper cites it, it is not the proposed architecture fed
+# the ground truth): proprioception + ground-truth H^b, H^f into an MLP actor, and no camera.
+ABLATION_DIFFS["hmap_gt"] = ["env.depth.enabled", "env.policy_heightmaps", "model.kind"]
+
+
 @pytest.mark.parametrize("name", sorted(ABLATION_DIFFS))
 def test_each_ablation_differs_from_proposed_only_in_its_name(name):
     diffs = config_diff(get_preset("proposed"), get_preset(name), ignore=("preset", "train.run_dir"))

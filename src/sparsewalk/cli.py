@@ -279,6 +279,16 @@ class ReportCommand:
     """Run directories (each with config.json, metrics.jsonl and crossing_report.json)."""
     out: str = "report"
     """Output directory."""
+    views: bool = True
+    """Add the reconstruction views and one GIF per terrain type of the first run with a reconstructor."""
+    view_moments: int = 3
+    """Moments per terrain type in the reconstruction views."""
+    view_every_s: float = 1.0
+    """Seconds between those moments."""
+    video_s: float = 4.0
+    """Length of each terrain video [s]."""
+    seed: int = 0
+    """Seed of the view and video rollouts."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -769,7 +779,10 @@ def _report(argv: list[str]) -> int:
     cmd = tyro.cli(ReportCommand, args=argv, prog="sparsewalk report")
     from sparsewalk.experiments import write_report
 
-    print(f"wrote {write_report(list(cmd.runs), cmd.out)}")
+    if cmd.view_moments < 1 or cmd.view_every_s <= 0 or cmd.video_s <= 0:
+        raise ConfigError(f"report: --view-moments must be >= 1 and --view-every-s, --video-s > 0 (got "
+                          f"{cmd.view_moments}, {cmd.view_every_s}, {cmd.video_s})")
+    print(f"wrote {write_report(list(cmd.runs), cmd.out, cmd.views, cmd.view_moments, cmd.view_every_s, cmd.video_s, cmd.seed)}")
     return 0
 
 

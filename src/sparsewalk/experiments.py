@@ -112,9 +112,51 @@ def _load_run(path: Path) -> dict:
     return {"dir": path, "name": cfg.get("preset", path.name), "config": cfg, "metrics": metrics, "rows": rows}
 
 
-def write_report(run_dirs: list[str | Path], out: str | Path) -> Path:
+VIEW_TYPES = ("stepping_stones_low", "balance_beams", "stepping_beams", "gaps")
+"""The paper's four sparse terrain types, for the reconstruction views and the videos."""
+
+
+def _views_section(runs: list[dict], out: Path, views: bool, moments: int, every_s: float, video_s: float,
+                   seed: int) -> list[str]:
+    from sparsewalk.eval.views import reconstruction_views, terrain_video
+
+    md = ["## Reconstruction views (like Fig. 1-B)", ""]
+    recon = [r for r in runs if r["config"].get("model", {}).get("kind") == "paper"
+             and r["config"]["model"].get("map_source") == "reconstruction"]
+    recon.sort(key=lambda r: r["name"] != "proposed")
+    if not views:
+        return md + ["Left out (`--no-views`).", ""]
+    if not recon:
+        return md + ["No run has a terrain reconstructor.", ""]
+    r = recon[0]
+    ckpt = r["dir"] / "policy.pt"
+    level = max(x["level"] for x in r["rows"])
+    steps = r["metrics"][-1].get("env_steps", 0) if r["metrics"] else 0
+    prov = f"{r['name']}, {ckpt}, {steps:,} env steps, seed {seed}, level {level}, vx 0.8 m/s"
+    reconstruction_views(ckpt, out / "recon_views.png", VIEW_TYPES, level=level, moments=moments, every_s=every_s,
+                         seed=seed, note=prov)
+    cmd = (f"sparsewalk report ... (views of `{ckpt}`: one rollout per type, level {level}, seed {seed}, a moment "
+           f"every {every_s:g} s)")
+    md += [f"Ground truth H^b, rough and refined reconstruction at {moments} moments of one rollout per terrain type "
+           f"({prov}); the robot is at the left edge of each map, facing right. Command: {cmd}.", "",
+           "![reconstruction views](recon_views.png)", "", "## Videos", "",
+           f"{video_s:g} s per terrain type, level {level}, {prov}; insets: the latest depth frame the policy saw "
+           "(top) and its refined map, forward up (below).", ""]
+    for t in VIEW_TYPES:
+        try:
+            terrain_video(ckpt, out / f"video_{t}.gif", t, level=level, seconds=video_s, seed=seed)
+            md += [f"**{t}**", "", f"![{t}](video_{t}.gif)", ""]
+        except RuntimeError as e:  # the robot fell at once: say so rather than fail the report
+            md += [f"**{t}**: no video ({e}).", ""]
+    return md
+
+
+def write_report(run_dirs: list[str | Path], out: str | Path, views: bool = True, view_moments: int = 3,
+                 view_every_s: float = 1.0, video_s: float = 4.0, seed: int = 0) -> Path:
     """``out/index.md`` with PNG figures: crossing curves, MEV at the hardest level, reconstruction MAE,
-    the feet-heightmap table and reward curves, each with its provenance."""
+    the feet-heightmap table and reward curves, each with its provenance; with ``views``, also the
+    reconstruction views and one GIF per terrain type of the first run with a reconstructor (``proposed``
+    if given)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -221,9 +263,7 @@ def write_report(run_dirs: list[str | Path], out: str | Path) -> Path:
     fig.savefig(out / "rewards.png", dpi=100)
     plt.close(fig)
     md += ["## Reward curves (like Fig. 6)", "", "![rewards](rewards.png)", ""]
-    md += ["## Not in this report yet", "",
-           "Reconstruction views (like Fig. 1-B) and per-terrain videos: use `sparsewalk play --show depth` and "
-           "`sparsewalk play --terrain T` on a run's policy for now.", ""]
+    md += _views_section(runs, out, views, view_moments, view_every_s, video_s, seed)
     index = out / "index.md"
     index.write_text("\n".join(md))
     return index
