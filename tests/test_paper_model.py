@@ -208,11 +208,18 @@ def test_eval_of_a_paper_checkpoint_reports_mae(tiny_paper, capsys):
     t.save()
     t.env.close()
     ck = f"{tiny_paper.train.run_dir}/policy.pt"
-    assert main(["eval", "--checkpoint", ck, "--terrain", "gaps", "--level", "0", "--robots", "4", "--tiles", "1",
-                 "--quiet"]) == 0
+    assert main(["eval", "--checkpoint", ck, "--terrain", "gaps", "--level", "0", "--robots", "4", "--tiles", "2",
+                 "--quiet", "--out", f"{tiny_paper.train.run_dir}/cr"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("success_rate=") and " mae_cm=" in last
-    assert float(last.split("mae_cm=")[1]) > 0
+    mae = float(last.split("mae_cm=")[1])
+    assert mae > 0
+    # per tile too (the report's Table 2 is mean ± std over tiles); robots are weighted by their steps
+    import json
+
+    row = json.load(open(f"{tiny_paper.train.run_dir}/cr.json"))["results"][0]
+    per = [p["mae_cm"] for p in row["per_tile"].values()]
+    assert len(per) == 2 and min(per) - 1e-6 <= mae <= max(per) + 1e-6
 
 
 def test_info_prints_every_block(capsys):

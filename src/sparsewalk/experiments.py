@@ -217,16 +217,22 @@ def write_report(run_dirs: list[str | Path], out: str | Path, views: bool = True
         md.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     md.append("")
 
-    # reconstruction MAE per terrain (mean ± std over the levels evaluated)
+    # reconstruction MAE per terrain at the hardest level evaluated, mean ± std over its tiles (like Table 2)
     recon = [r for r in runs if any("mae_cm" in x for x in r["rows"])]
-    md += ["## Reconstruction MAE [cm] (like Table 2; mean ± std over the levels evaluated)", ""]
+    md += ["## Reconstruction MAE [cm] (like Table 2: at the hardest level evaluated, mean ± std over tiles)", ""]
     if recon:
         md += ["| run | " + " | ".join(types) + " |", "| --- |" + " --- |" * len(types)]
         for r in recon:
             cells = []
             for t in types:
-                v = [x["mae_cm"] for x in r["rows"] if x["terrain"] == t and "mae_cm" in x]
-                cells.append(f"{np.mean(v):.2f} ± {np.std(v):.2f}" if v else "—")
+                xs = [x for x in r["rows"] if x["terrain"] == t and "mae_cm" in x]
+                if not xs:
+                    cells.append("—")
+                    continue
+                top = max(xs, key=lambda x: x["level"])
+                v = [p["mae_cm"] for p in top.get("per_tile", {}).values() if "mae_cm" in p]
+                cells.append(f"{np.mean(v):.2f} ± {np.std(v):.2f} (L{top['level']}, {len(v)} tiles)" if v
+                             else f"{top['mae_cm']:.2f} (L{top['level']})")
             md.append(f"| {r['name']} | " + " | ".join(cells) + " |")
     else:
         md.append("No run has a reconstructor.")

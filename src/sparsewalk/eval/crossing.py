@@ -6,7 +6,8 @@ randomly generated tiles) with a fixed forward command and no domain randomisati
 - traversal: progress over the sparse part before the fall (or the timeout) / its length, clipped to [0, 1];
 - MEV: touchdowns (a foot's contact switching on) inside an edge mask / all touchdowns, counted until the
   robot succeeds or falls;
-- MAE (policies with a reconstructor): mean |H^refined - H^b| in cm over the steps of robots still crossing.
+- MAE (policies with a reconstructor): mean |H^refined - H^b| in cm over the steps of robots still crossing,
+  overall and per tile.
 """
 
 from __future__ import annotations
@@ -54,15 +55,15 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
     last_contact = torch.ones(n, 4, dtype=torch.bool)
     touchdowns = torch.zeros(n)
     violations = torch.zeros(n)
-    mae_sum, mae_count = 0.0, 0
+    mae_sum, mae_count = torch.zeros(n, dtype=torch.float64), torch.zeros(n, dtype=torch.float64)
     for _ in tqdm(range(env.max_episode_steps), desc=f"eval {terrain} L{level}", unit="step", disable=not progress,
                   leave=False):
         a = act(obs)
         recon = getattr(act, "last_map", None)
         if recon is not None:  # reconstruction error of robots still crossing, at the state the obs shows
             err = (recon - targets_from_critic(obs["critic"])["hb"]).abs().mean((1, 2))
-            mae_sum += torch.where(live, err, torch.zeros(())).sum().item()
-            mae_count += int(live.sum())
+            mae_sum += torch.where(live, err, torch.zeros(())).double()
+            mae_count += live.double()
         res = env.step(a)
         s = env.state
         ended = res.terminated | res.truncated
@@ -90,6 +91,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
     for t in tile_of_robot.unique().tolist():
         m = tile_of_robot == t
         per_tile[int(t)] = {"robots": int(m.sum()), "success_rate": float(success[m].float().mean())}
+        if mae_count[m].sum() > 0:
+            per_tile[int(t)]["mae_cm"] = 100.0 * float(mae_sum[m].sum() / mae_count[m].sum())
     total_td = float(touchdowns.sum())
     return {
         "terrain": terrain, "level": level, "robots": n, "tiles": len(per_tile), "vx": vx, "seed": seed,
@@ -98,7 +101,7 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         "mev": float(violations.sum()) / total_td if total_td else 0.0,
         "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td), "episode_s": env.max_episode_steps * env.dt,
         "sparse_length_m": float(length.mean()), "per_tile": per_tile,
-        **({"mae_cm": 100.0 * mae_sum / mae_count} if mae_count else {}),
+        **({"mae_cm": 100.0 * float(mae_sum.sum() / mae_count.sum())} if mae_count.sum() > 0 else {}),
     }
 
 
