@@ -146,6 +146,22 @@ def test_crossing_eval_reports_the_paper_metrics(tiny_run_policy):
     assert r["success_rate"] <= r["traversal_rate"] + 1e-9
 
 
+def test_crossing_eval_starts_every_robot_on_the_start_platform(tiny_run_policy):
+    """Even for a policy trained with on-track starts (curriculum.spawn_on_track)."""
+    from sparsewalk.env import LocomotionEnv
+    from sparsewalk.eval.crossing import crossing_config
+    from sparsewalk.eval.policy_io import load_policy
+
+    _, cfg, _ = load_policy(tiny_run_policy)
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, curriculum=dataclasses.replace(
+        cfg.env.curriculum, spawn_on_track=1.0)))
+    env = LocomotionEnv(crossing_config(cfg, "stepping_stones_low", 3, robots=8, tiles=2, vx=0.8), seed=0)
+    env.reset()
+    assert not env.on_track.any()
+    assert torch.all(env.state.base_pos[:, 0] < env.pool.sparse_start[env.tile])
+    env.close()
+
+
 def test_play_on_a_tile_and_flat_eval_refusal(terrain_cfg, tmp_path, capsys):
     import imageio.v3 as iio
 

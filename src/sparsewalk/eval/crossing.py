@@ -32,7 +32,8 @@ def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: i
         e, num_envs=robots, terrain=terrain, level=level, termination=term,
         randomization=dataclasses.replace(e.randomization, enabled=False),
         commands=dataclasses.replace(e.commands, lin_vel_x=(vx, vx), min_forward=0.0, resample_s=1e9),
-        curriculum=dataclasses.replace(e.curriculum, variants=tiles, level_curriculum=False),
+        # every robot starts on the start platform, whatever share of on-track starts it trained with
+        curriculum=dataclasses.replace(e.curriculum, variants=tiles, level_curriculum=False, spawn_on_track=0.0),
     ))
 
 

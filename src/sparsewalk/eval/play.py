@@ -23,7 +23,8 @@ def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, y
     ec = cfg.env
     if terrain is not None:  # one tile of this type and level; the command stays forward
         ec = dataclasses.replace(ec, terrain=terrain, level=level,
-                                 curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False))
+                                 curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False,
+                                                                spawn_on_track=0.0))
         yaw = 0.0
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(
         ec, num_envs=1, randomization=dataclasses.replace(ec.randomization, enabled=False),
@@ -79,7 +80,7 @@ def depth_strip(checkpoint: str, out: str, *, terrain: str | None, level: int = 
     depth = ec.depth if ec.depth.enabled else DepthConfig(enabled=True)
     ec = dataclasses.replace(
         ec, num_envs=1, terrain=tile_type, level=level, privileged_heightmaps=True, depth=depth,
-        curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False),
+        curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False, spawn_on_track=0.0),
         randomization=dataclasses.replace(ec.randomization, enabled=False),
         commands=dataclasses.replace(ec.commands, resample_s=1e9))
     cfg = dataclasses.replace(cfg, env=ec)
