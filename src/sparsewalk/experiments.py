@@ -265,7 +265,9 @@ def write_report(run_dirs: list[str | Path], out: str | Path, views: bool = True
     for ax in (a, b):
         ax.set_xlabel("env steps")
     b.legend(fontsize=7)
-    fig.tight_layout()
+    budgets = ", ".join(f"{r['name']} {r['metrics'][-1].get('env_steps', 0):,}" for r in chosen if r["metrics"])
+    fig.text(0.5, 0.005, f"training budget (env steps): {budgets}", ha="center", fontsize=8, color="crimson")
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(out / "rewards.png", dpi=100)
     plt.close(fig)
     md += ["## Reward curves (like Fig. 6)", "", "![rewards](rewards.png)", ""]
