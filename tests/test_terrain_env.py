@@ -122,6 +122,7 @@ def test_warm_start_from_a_blind_policy(tiny_cfg, terrain_cfg, tmp_path):
 
     blind = Trainer(dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train,
                                                                              run_dir=str(tmp_path / "b"))), quiet=True)
+    blind.ppo.learning_rate = 3e-5  # as if the adaptive schedule had brought it down
     blind.save()
     blind.env.close()
     cfg = dataclasses.replace(terrain_cfg, train=dataclasses.replace(
@@ -131,6 +132,14 @@ def test_warm_start_from_a_blind_policy(tiny_cfg, terrain_cfg, tmp_path):
     w_old = blind.policy.actor[0].weight
     torch.testing.assert_close(w_new[:, :450], w_old)
     assert torch.all(w_new[:, 450:] == 0)
+    assert warm.ppo.learning_rate == cfg.ppo.learning_rate  # policy.pt carries no optimiser state
+    warm.env.close()
+    # from the training checkpoint the run starts at the lower, adapted learning rate
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, run_dir=str(tmp_path / "h2"),
+                                                             init_from=str(tmp_path / "b" / "checkpoint.pt")))
+    warm = Trainer(cfg, quiet=True)
+    assert warm.ppo.learning_rate == pytest.approx(3e-5)
+    assert all(g["lr"] == pytest.approx(3e-5) for g in warm.ppo.optimizer.param_groups)
     warm.env.close()
 
 

@@ -602,7 +602,10 @@ class TrainConfig:
     """torch intra-op threads; 0 uses every core."""
     init_from: str = ""
     """Warm start a new run from this checkpoint's policy: equal-shaped tensors are copied, and inputs this
-    run adds after the checkpoint's (heightmaps after the proprioception) start from zero weights."""
+    run adds after the checkpoint's (heightmaps after the proprioception) start from zero weights. From a
+    training checkpoint (checkpoint.pt) with the adaptive schedule, the run also starts at that run's
+    learning rate when it is lower than ppo.learning_rate: a trained policy's KL-adapted rate is often 10-50x
+    lower, and the first full-rate Adam steps would undo what it learned."""
 
     def __post_init__(self) -> None:
         _positive(self, "max_iterations", "save_interval")

@@ -100,7 +100,13 @@ class Trainer:
             self._load(payload)
         else:
             if cfg.train.init_from:
-                warm_start(self.policy, ckpt.load(cfg.train.init_from)["policy"])
+                src = ckpt.load(cfg.train.init_from)
+                warm_start(self.policy, src["policy"])
+                lr = src.get("ppo", {}).get("learning_rate")
+                if lr is not None and cfg.ppo.schedule == "adaptive" and lr < self.ppo.learning_rate:
+                    self.ppo.learning_rate = float(lr)
+                    for group in self.ppo.optimizer.param_groups:
+                        group["lr"] = self.ppo.learning_rate
             self.obs = self.env.reset()
         self.writer = None
         self._recent: dict[str, list[float]] = {}
