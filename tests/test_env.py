@@ -23,6 +23,28 @@ def test_commands_follow_the_paper():
     assert 0.17 < (vx == 0).float().mean() < 0.23  # P(U(0,1.5) < 0.3) = 0.2
 
 
+def test_heading_command_steers_forward_commands_back_to_plus_x(tiny_cfg):
+    cfg = dataclasses.replace(tiny_cfg, env=dataclasses.replace(
+        tiny_cfg.env, num_envs=4, commands=dataclasses.replace(tiny_cfg.env.commands, heading_gain=2.0)))
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    qpos = env.backend.qpos.clone()
+    yaw0 = torch.tensor([0.3, -0.4, 1.0, 0.2], dtype=qpos.dtype)
+    qpos[:, 3:7] = torch.stack([torch.cos(yaw0 / 2), 0 * yaw0, 0 * yaw0, torch.sin(yaw0 / 2)], -1)
+    env.backend.set_state(torch.arange(4), qpos, env.backend.qvel.clone())
+    env.commands[:] = torch.tensor([[0.8, 0.0, 0.0]] * 3 + [[0.0, 0.0, 0.7]])  # env 3 turns in place
+    env.step(torch.zeros(4, 12))
+    yaw = env.state.rpy[:, 2]
+    want = (-2.0 * yaw).clamp(-1.2, 1.2)
+    torch.testing.assert_close(env.commands[:3, 2], want[:3])
+    assert env.commands[2, 2] == pytest.approx(-1.2)  # clipped to the yaw-rate range
+    assert env.commands[3, 2] == pytest.approx(0.7)  # a turning command is left alone
+    assert float(env.commands[0, 0]) == pytest.approx(0.8)
+    env.close()
+    with pytest.raises(Exception, match="heading_gain"):
+        CommandConfig(heading_gain=-1.0)
+
+
 def test_observation_shapes_and_layout(tiny_cfg):
     env = LocomotionEnv(tiny_cfg, seed=0)
     obs = env.reset()

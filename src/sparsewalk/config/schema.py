@@ -92,11 +92,15 @@ class CommandConfig:
     """Yaw-rate range [rad/s], drawn only when the forward command is 0."""
     resample_s: float = 10.0
     """Commands are resampled on this timer [s]."""
+    heading_gain: float = 0.0
+    """When > 0, forward commands steer back toward +x (the tracks' direction): every control step the
+    yaw-rate command becomes clip(heading_gain * wrap(0 - yaw), ang_vel_yaw), as legged_gym's heading
+    command does. 0 keeps the paper's sampling (a yaw rate only when vx = 0) [1/s]."""
 
     def __post_init__(self) -> None:
         _range(self, "lin_vel_x", 0.0, 5.0)
         _range(self, "ang_vel_yaw", -5.0, 5.0)
-        _non_negative(self, "min_forward")
+        _non_negative(self, "min_forward", "heading_gain")
         _positive(self, "resample_s")
 
 

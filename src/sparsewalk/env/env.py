@@ -160,6 +160,11 @@ class LocomotionEnv:
                 qvel[:, :2] = (torch.rand(len(ids), 2, generator=self.gen) * 2 - 1).double() * v
                 self.backend.set_state(ids, self.backend.qpos[ids].clone(), qvel)
 
+        if ec.commands.heading_gain > 0:  # steer forward commands back toward +x (a heading command)
+            c = ec.commands
+            err = torch.atan2(torch.sin(-s.rpy[:, 2]), torch.cos(-s.rpy[:, 2]))
+            steer = (c.heading_gain * err).clamp(*c.ang_vel_yaw)
+            self.commands[:, 2] = torch.where(alive & (self.commands[:, 0] > 0), steer, self.commands[:, 2])
         if len(ended):
             if self.curriculum is not None:
                 self._update_curriculum(ended, s)
