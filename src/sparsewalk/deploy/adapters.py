@@ -47,6 +47,13 @@ class SimRobot:
         self.torso_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "torso")
         self._terrain = TerrainHeights(m)
         self.foot_sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{leg}_foot_site") for leg in lite3.LEG_NAMES]
+        if "heightmaps" in meta:  # the map grids of the policy's metadata, as offsets in the yaw-aligned frame
+            b, f = meta["heightmaps"]["body"], meta["heightmaps"]["feet"]
+            gx, gy = np.meshgrid(np.linspace(*b["x"], b["shape"][0]), np.linspace(*b["y"], b["shape"][1]),
+                                 indexing="ij")
+            r = np.linspace(-f["half"], f["half"], f["shape"][1])
+            fx, fy = np.meshgrid(r, r, indexing="ij")
+            self._body_xy, self._foot_xy = (gx.ravel(), gy.ravel()), (fx.ravel(), fy.ravel())
         self.depth_cfg = None
         if "depth" in meta:
             from sparsewalk.config import DepthConfig
@@ -97,18 +104,13 @@ class SimRobot:
         w, x, y, z = d.qpos[3:7]
         yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
         c, s = np.cos(yaw), np.sin(yaw)
-        b, f = hm["body"], hm["feet"]
-        gx, gy = np.meshgrid(np.linspace(*b["x"], b["shape"][0]), np.linspace(*b["y"], b["shape"][1]), indexing="ij")
-        r = np.linspace(-f["half"], f["half"], f["shape"][1])
-        fx, fy = np.meshgrid(r, r, indexing="ij")
+        (bx, by), (fx, fy) = self._body_xy, self._foot_xy
         feet = d.site_xpos[self.foot_sites, :2]
-        px = np.concatenate([base[0] + c * gx.ravel() - s * gy.ravel(),
-                             (feet[:, 0:1] + c * fx.ravel() - s * fy.ravel()).ravel()])
-        py = np.concatenate([base[1] + s * gx.ravel() + c * gy.ravel(),
-                             (feet[:, 1:2] + s * fx.ravel() + c * fy.ravel()).ravel()])
+        px = np.concatenate([base[0] + c * bx - s * by, (feet[:, 0:1] + c * fx - s * fy).ravel()])
+        py = np.concatenate([base[1] + s * bx + c * by, (feet[:, 1:2] + s * fx + c * fy).ravel()])
         h = np.clip(self._terrain(px, py) - base[2], *hm["clip"])
-        nb = gx.size
-        return Heightmaps(h[:nb].reshape(b["shape"]), h[nb:].reshape(f["shape"]), self.now())
+        return Heightmaps(h[:bx.size].reshape(hm["body"]["shape"]), h[bx.size:].reshape(hm["feet"]["shape"]),
+                          self.now())
 
     def write_targets(self, targets: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> None:
         self.pending.append((self.now() + self.delay, (np.asarray(targets).copy(), kp.copy(), kd.copy())))

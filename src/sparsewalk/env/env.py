@@ -162,8 +162,7 @@ class LocomotionEnv:
 
         if ec.commands.heading_gain > 0:  # steer forward commands back toward +x (a heading command)
             c = ec.commands
-            err = torch.atan2(torch.sin(-s.rpy[:, 2]), torch.cos(-s.rpy[:, 2]))
-            steer = (c.heading_gain * err).clamp(*c.ang_vel_yaw)
+            steer = (-c.heading_gain * s.rpy[:, 2]).clamp(*c.ang_vel_yaw)  # yaw is already in (-pi, pi]
             self.commands[:, 2] = torch.where(alive & (self.commands[:, 0] > 0), steer, self.commands[:, 2])
         if len(ended):
             if self.curriculum is not None:
