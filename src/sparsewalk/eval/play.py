@@ -56,6 +56,22 @@ def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, y
     return out_path
 
 
+def one_tile_config(cfg, terrain: str, level: int, *, episode_s: float | None = None, depth=None):
+    """``cfg`` for one env on one tile of ``terrain`` at ``level``: started on the start platform, no
+    randomisation, commands never resampled, the ground-truth heightmaps on; ``episode_s`` and ``depth``
+    (a DepthConfig) replace the checkpoint's when given."""
+    ec = cfg.env
+    ec = dataclasses.replace(
+        ec, num_envs=1, terrain=terrain, level=level, privileged_heightmaps=True,
+        depth=ec.depth if depth is None else depth,
+        curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False, spawn_on_track=0.0),
+        randomization=dataclasses.replace(ec.randomization, enabled=False),
+        commands=dataclasses.replace(ec.commands, resample_s=1e9),
+        termination=ec.termination if episode_s is None else dataclasses.replace(ec.termination,
+                                                                                  episode_s=episode_s))
+    return dataclasses.replace(cfg, env=ec)
+
+
 def depth_strip(checkpoint: str, out: str, *, terrain: str | None, level: int = 0, vx: float = 0.8,
                 frames: int = 8, start_s: float = 1.0, seed: int = 0) -> Path:
     """Roll a checkpoint out on one tile with the depth camera on and write a PNG: for ``frames``
@@ -77,13 +93,7 @@ def depth_strip(checkpoint: str, out: str, *, terrain: str | None, level: int = 
         raise ConfigError(f"play --show depth needs a tile: the checkpoint's terrain is {ec.terrain!r}; pass "
                           "--terrain TYPE (stepping_stones, stepping_stones_high, balance_beams, stepping_beams, "
                           "gaps, flat) and --level L")
-    depth = ec.depth if ec.depth.enabled else DepthConfig(enabled=True)
-    ec = dataclasses.replace(
-        ec, num_envs=1, terrain=tile_type, level=level, privileged_heightmaps=True, depth=depth,
-        curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False, spawn_on_track=0.0),
-        randomization=dataclasses.replace(ec.randomization, enabled=False),
-        commands=dataclasses.replace(ec.commands, resample_s=1e9))
-    cfg = dataclasses.replace(cfg, env=ec)
+    cfg = one_tile_config(cfg, tile_type, level, depth=ec.depth if ec.depth.enabled else DepthConfig(enabled=True))
     env = LocomotionEnv(cfg, seed=seed)
     obs = env.reset()
     act = deterministic_actor(policy)

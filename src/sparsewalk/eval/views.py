@@ -8,7 +8,6 @@ rough and refined maps (same 33 x 17 grid, h - z_base).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,8 +23,6 @@ MAP_RANGE = (-0.9, 0.0)
 @dataclass
 class Moment:
     time_s: float
-    x: float
-    """Base x on the tile [m]."""
     gt: np.ndarray
     """(33, 17) H^b."""
     rough: np.ndarray
@@ -49,16 +46,10 @@ def rollout(policy, cfg, terrain: str, level: int, seconds: float, every_s: floa
     seconds; returns the moments and the env's backend model of env 0 (for rendering)."""
     from sparsewalk.algo.paper_ppo import targets_from_critic
     from sparsewalk.env import LocomotionEnv
+    from sparsewalk.eval.play import one_tile_config
     from sparsewalk.sensors.heightmap import BODY_SHAPE
 
-    ec = cfg.env
-    ec = dataclasses.replace(
-        ec, num_envs=1, terrain=terrain, level=level, privileged_heightmaps=True,
-        curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False, spawn_on_track=0.0),
-        randomization=dataclasses.replace(ec.randomization, enabled=False),
-        commands=dataclasses.replace(ec.commands, resample_s=1e9),
-        termination=dataclasses.replace(ec.termination, episode_s=max(seconds, 1.0) + 1.0))
-    env = LocomotionEnv(dataclasses.replace(cfg, env=ec), seed=seed)
+    env = LocomotionEnv(one_tile_config(cfg, terrain, level, episode_s=max(seconds, 1.0) + 1.0), seed=seed)
     try:
         obs = env.reset()
         state = policy.initial_state(1)
@@ -73,7 +64,7 @@ def rollout(policy, cfg, terrain: str, level: int, seconds: float, every_s: floa
                     gt = targets_from_critic(obs["critic"])["hb"][0].view(BODY_SHAPE)
                     rough = out["rough"][0].view(BODY_SHAPE)
                     refined = out["refined"][0].view(BODY_SHAPE) if out["refined"] is not None else rough
-                    moments.append(Moment((t + 1) * env.dt, float(env.state.base_pos[0, 0]), gt.numpy().copy(),
+                    moments.append(Moment((t + 1) * env.dt, gt.numpy().copy(),
                                           rough.numpy().copy(), refined.numpy().copy(),
                                           obs["depth"][0, -1].numpy().copy(), env.backend.qpos[0].numpy().copy(),
                                           env.backend.qvel[0].numpy().copy()))
