@@ -155,19 +155,27 @@ def test_crossing_eval_reports_the_paper_metrics(tiny_run_policy):
     assert r["success_rate"] <= r["traversal_rate"] + 1e-9
 
 
-def test_crossing_eval_starts_every_robot_on_the_start_platform(tiny_run_policy):
-    """Even for a policy trained with on-track starts (curriculum.spawn_on_track)."""
+def test_crossing_eval_starts_every_robot_on_the_start_platform_of_the_papers_tiles(tiny_run_policy):
+    """Even for a policy trained with on-track starts (curriculum.spawn_on_track) on an easier
+    training-only terrain (smaller gaps): the eval tiles are always Appendix B's."""
+    from sparsewalk.config import TerrainConfig
     from sparsewalk.env import LocomotionEnv
     from sparsewalk.eval.crossing import crossing_config
+    from sparsewalk.eval.play import one_tile_config
     from sparsewalk.eval.policy_io import load_policy
 
     _, cfg, _ = load_policy(tiny_run_policy)
-    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, curriculum=dataclasses.replace(
+    easy = TerrainConfig(stone_gap_x=(0.02, 0.25), stone_gap_y=(0.01, 0.175))
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain_cfg=easy, curriculum=dataclasses.replace(
         cfg.env.curriculum, spawn_on_track=1.0)))
-    env = LocomotionEnv(crossing_config(cfg, "stepping_stones_low", 3, robots=8, tiles=2, vx=0.8), seed=0)
+    ecfg = crossing_config(cfg, "stepping_stones_low", 3, robots=8, tiles=2, vx=0.8)
+    assert ecfg.env.terrain_cfg == TerrainConfig() and one_tile_config(cfg, "gaps", 3).env.terrain_cfg == TerrainConfig()
+    env = LocomotionEnv(ecfg, seed=0)
     env.reset()
     assert not env.on_track.any()
     assert torch.all(env.state.base_pos[:, 0] < env.pool.sparse_start[env.tile])
+    # level 3 of Appendix B: 0.2 m gaps along x (0.175 + 3/9 * 0.075), not the easy terrain's 0.097 m
+    assert all(abs(t.params["gap_x"] - 0.2) < 1e-9 for t in env.pool.layouts)
     env.close()
 
 

@@ -20,16 +20,19 @@ import torch
 from tqdm import tqdm
 
 from sparsewalk.algo.paper_ppo import targets_from_critic
-from sparsewalk.config import Config
+from sparsewalk.config import Config, TerrainConfig
 from sparsewalk.env import LocomotionEnv
 
 
 def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: int, vx: float,
                     episode_s: float | None = None) -> Config:
+    """The eval config: ``robots`` robots on ``tiles`` random tiles of ``terrain`` at ``level``. The tiles are
+    always the paper's (Appendix B, the default ``TerrainConfig``), whatever terrain the checkpoint trained
+    on, so a policy trained on an easier training-only terrain is measured on the real one."""
     e = cfg.env
     term = e.termination if episode_s is None else dataclasses.replace(e.termination, episode_s=episode_s)
     return dataclasses.replace(cfg, env=dataclasses.replace(
-        e, num_envs=robots, terrain=terrain, level=level, termination=term,
+        e, num_envs=robots, terrain=terrain, level=level, termination=term, terrain_cfg=TerrainConfig(),
         randomization=dataclasses.replace(e.randomization, enabled=False),
         commands=dataclasses.replace(e.commands, lin_vel_x=(vx, vx), min_forward=0.0, resample_s=1e9),
         # every robot starts on the start platform, whatever share of on-track starts it trained with

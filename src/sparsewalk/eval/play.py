@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 
+from sparsewalk.config import TerrainConfig
 from sparsewalk.eval.policy_io import deterministic_actor, load_policy
 from sparsewalk.eval.render import Recorder, select_gl_backend
 
@@ -57,12 +58,13 @@ def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, y
 
 
 def one_tile_config(cfg, terrain: str, level: int, *, episode_s: float | None = None, depth=None):
-    """``cfg`` for one env on one tile of ``terrain`` at ``level``: started on the start platform, no
-    randomisation, commands never resampled, the ground-truth heightmaps on; ``episode_s`` and ``depth``
-    (a DepthConfig) replace the checkpoint's when given."""
+    """``cfg`` for one env on one tile of ``terrain`` at ``level``: the paper's tiles (the default
+    TerrainConfig, as in the crossing eval), started on the start platform, no randomisation, commands never
+    resampled, the ground-truth heightmaps on; ``episode_s`` and ``depth`` (a DepthConfig) replace the
+    checkpoint's when given."""
     ec = cfg.env
     ec = dataclasses.replace(
-        ec, num_envs=1, terrain=terrain, level=level, privileged_heightmaps=True,
+        ec, num_envs=1, terrain=terrain, level=level, privileged_heightmaps=True, terrain_cfg=TerrainConfig(),
         depth=ec.depth if depth is None else depth,
         curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False, spawn_on_track=0.0),
         randomization=dataclasses.replace(ec.randomization, enabled=False),
