@@ -36,7 +36,7 @@ def test_tile_invariants(type_, level):
     # boxes within the tile
     assert np.all(b[:, 0] - b[:, 3] / 2 >= -1e-9) and np.all(b[:, 0] + b[:, 3] / 2 <= t.length + 1e-9)
     assert np.all(np.abs(b[:, 1]) + b[:, 4] / 2 <= t.width / 2 + 1e-9)
-    assert np.all(np.abs(b[:, 2]) <= CFG.height_variation + 1e-9) and np.allclose(b[:, 5], -t.pit_depth)
+    assert np.all(np.abs(b[:, 2]) <= max(CFG.height_variation) + 1e-9) and np.allclose(b[:, 5], -t.pit_depth)
     # no two boxes overlap (they may touch)
     for i in range(len(b)):
         for j in range(i + 1, len(b)):
@@ -111,6 +111,17 @@ def test_bad_terrain_input_names_the_allowed_values():
         TerrainConfig(stone_jitter=(0.0, 0.6))
     with pytest.raises(ConfigError, match="stone_size"):
         TerrainConfig(stone_size=(3.5, 0.2))
+    with pytest.raises(ConfigError, match="height_variation.*>= 0"):
+        TerrainConfig(height_variation=(-0.01, 0.05))
+
+
+def test_height_variation_can_grow_over_the_levels():
+    """A training-only terrain may start with level stone tops; a single number (older configs) is (h, h)."""
+    cfg = TerrainConfig(height_variation=(0.0, 0.09))
+    tops = {lv: generate("stepping_stones_low", lv, cfg, np.random.default_rng(0)).boxes[:-2, 2] for lv in (0, 3, 9)}
+    assert np.all(tops[0] == 0.0)
+    assert np.abs(tops[3]).max() <= 0.03 + 1e-9 < np.abs(tops[9]).max() <= 0.09 + 1e-9
+    assert TerrainConfig(height_variation=0.05).height_variation == (0.05, 0.05) == CFG.height_variation
 
 
 def _step_grid():

@@ -212,8 +212,10 @@ class TerrainConfig:
     """Minimum length of the sparse part of the track [m] (whole cells are added up to at least this)."""
     pit_depth: tuple[float, float] = (0.3, 0.7)
     """Pit depth range [m], sampled per tile."""
-    height_variation: float = 0.05
-    """Each stone, beam or gap platform top is offset by U(-h, h) [m]."""
+    height_variation: tuple[float, float] = (0.05, 0.05)
+    """Each stone, beam or gap platform top is offset by U(-h, h) [m]; h is interpolated over the levels like
+    the other pairs (the paper: 0.05 at every level). A single number, as older configs store it, means
+    (h, h)."""
     stone_size: tuple[float, float] = (0.5, 0.2)
     """Stepping-stone side [m]."""
     stone_gap_x: tuple[float, float] = (0.175, 0.25)
@@ -248,11 +250,15 @@ class TerrainConfig:
     """Gaps: length of the platforms between gaps [m]."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.height_variation, (int, float)):  # configs written before it became a pair
+            object.__setattr__(self, "height_variation", (float(self.height_variation),) * 2)
         _positive(self, "resolution", "tile_width", "start_length", "goal_length", "sparse_length",
                   "beam_stone_length", "stepping_beam_stone_width", "gap_platform_length", "stepping_beam_rows")
         _check(self.resolution <= 0.025, "TerrainConfig.resolution", self.resolution, "0 < resolution <= 0.025 m")
         _check(self.sparse_length >= 6.0, "TerrainConfig.sparse_length", self.sparse_length, ">= 6.0 m")
-        _non_negative(self, "height_variation", "low_randomness_scale")
+        _non_negative(self, "low_randomness_scale")
+        _check(len(self.height_variation) == 2 and min(self.height_variation) >= 0, "TerrainConfig.height_variation",
+               self.height_variation, "a pair (easy, hard) of offsets >= 0 [m]")
         _range(self, "pit_depth", 0.05, 5.0)
         for name in ("stone_size", "stone_gap_x", "stone_gap_y", "beam_width", "stepping_beam_length",
                      "stepping_beam_gap", "gap_width"):

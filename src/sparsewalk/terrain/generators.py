@@ -24,8 +24,9 @@ def lerp(pair: tuple[float, float], d: float) -> float:
 class _Builder:
     """Collects boxes: platforms and stones all reach down to the pit floor."""
 
-    def __init__(self, cfg: TerrainConfig, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: TerrainConfig, rng: np.random.Generator, d: float) -> None:
         self.cfg, self.rng = cfg, rng
+        self.height_variation = lerp(cfg.height_variation, d)
         self.pit = float(rng.uniform(*cfg.pit_depth))
         self.rows: list[tuple[float, float, float, float, float, float]] = []
 
@@ -33,7 +34,7 @@ class _Builder:
         self.rows.append(((x0 + x1) / 2, (y0 + y1) / 2, top, x1 - x0, y1 - y0, -self.pit))
 
     def top(self) -> float:
-        h = self.cfg.height_variation
+        h = self.height_variation
         return float(self.rng.uniform(-h, h)) if h > 0 else 0.0
 
     def finish(self, type_: str, d: float, sparse_end: float, sparse_width: float, params: dict) -> TileLayout:
@@ -54,7 +55,7 @@ class _Builder:
 
 
 def _stones(d: float, cfg: TerrainConfig, rng: np.random.Generator, scale: float, name: str) -> TileLayout:
-    b = _Builder(cfg, rng)
+    b = _Builder(cfg, rng, d)
     s, gx, gy = lerp(cfg.stone_size, d), lerp(cfg.stone_gap_x, d), lerp(cfg.stone_gap_y, d)
     rs, rr = lerp(cfg.stone_jitter, d) * scale, lerp(cfg.row_jitter, d) * scale
     px, py = s + gx, s + gy
@@ -87,7 +88,7 @@ def stepping_stones_high(d: float, cfg: TerrainConfig, rng: np.random.Generator)
 
 def balance_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
     """Two staggered rows of stones that narrow and close in into a single beam (0.175 m at level 9)."""
-    b = _Builder(cfg, rng)
+    b = _Builder(cfg, rng, d)
     w, off, L = lerp(cfg.beam_width, d), lerp(cfg.beam_row_offset, d), cfg.beam_stone_length
     n = math.ceil(cfg.sparse_length / L - 1e-9)
     x0 = cfg.start_length
@@ -101,7 +102,7 @@ def balance_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> Til
 def stepping_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
     """Rows of stones that shorten along x and close in along y into beams across the track
     (0.15 m beams with 0.275 m gaps at level 9)."""
-    b = _Builder(cfg, rng)
+    b = _Builder(cfg, rng, d)
     L, g = lerp(cfg.stepping_beam_length, d), lerp(cfg.stepping_beam_gap, d)
     sy, sp, rows = cfg.stepping_beam_stone_width, lerp(cfg.stepping_beam_spacing_y, d), cfg.stepping_beam_rows
     p = L + g
@@ -120,7 +121,7 @@ def stepping_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> Ti
 
 def gaps(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
     """Platforms separated by gaps of [0.1 -> 0.7] m."""
-    b = _Builder(cfg, rng)
+    b = _Builder(cfg, rng, d)
     g, P, w = lerp(cfg.gap_width, d), cfg.gap_platform_length, cfg.tile_width
     n = math.ceil((cfg.sparse_length - g) / (g + P) - 1e-9)
     x = cfg.start_length
@@ -133,7 +134,7 @@ def gaps(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
 
 def flat(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
     """Flat auxiliary terrain: one platform over the whole track."""
-    b = _Builder(cfg, rng)
+    b = _Builder(cfg, rng, d)
     x0, x1 = cfg.start_length, cfg.start_length + cfg.sparse_length
     b.box(x0, x1, -cfg.tile_width / 2, cfg.tile_width / 2)
     return b.finish("flat", d, x1, cfg.tile_width, {})
