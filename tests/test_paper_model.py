@@ -77,7 +77,7 @@ def test_ground_truth_map_replaces_the_reconstruction_where_asked():
 def _storage(T, N, dones):
     from sparsewalk.algo.paper_ppo import SequenceStorage
 
-    st = SequenceStorage(T, N, 450, 713, (2, 58, 87), 100)
+    st = SequenceStorage(T, N, 450, 713, (2, 58, 87), 100, 96)
     g = torch.Generator().manual_seed(0)
     st.history = torch.randn(T, N, 450, generator=g)
     st.critic_obs = torch.randn(T, N, 713, generator=g)
@@ -110,6 +110,49 @@ def test_recurrent_state_resets_at_episode_ends_in_the_replay():
     for k in ("mean", "refined"):
         torch.testing.assert_close(full[k][3:, 0], fresh[k][:, 0], rtol=1e-5, atol=1e-5)
         assert not torch.allclose(full[k][3:, 1], fresh[k][:, 1], atol=1e-4)  # env 1 kept its memory
+
+
+def test_joint_minibatches_limits_the_full_replays_and_the_rest_is_ppo_on_recorded_actor_inputs():
+    """model.joint_minibatches = 1: one minibatch takes the joint step on every loss, the others a PPO step on
+    the actor inputs the rollout recorded; on the same parameters both give the same PPO terms."""
+    import dataclasses
+
+    from sparsewalk.algo.paper_ppo import PaperPPO
+
+    pol = make_policy()
+    T, N = 4, 4
+    st = _storage(T, N, torch.zeros(T, N))
+    g = torch.Generator().manual_seed(2)
+    st.actions, st.mu = torch.randn(T, N, 12, generator=g), torch.randn(T, N, 12, generator=g)
+    st.sigma = torch.ones(T, N, 12)
+    st.log_probs = torch.randn(T, N, generator=g)
+    st.values, st.returns, st.advantages = (torch.randn(T, N, generator=g) for _ in range(3))
+    st.next_valid = torch.ones(T, N)
+    ppo_cfg = dataclasses.replace(get_preset("proposed").ppo, epochs=2, minibatches=2)
+    ppo = PaperPPO(pol, ppo_cfg, dataclasses.replace(pol.cfg, joint_minibatches=1))
+    with torch.no_grad():
+        st.actor_in = ppo.replay(st, torch.arange(N), g)["actor_in"]
+        envs = torch.arange(2)
+        full, cheap = ppo.losses(st, envs, g), ppo.actor_losses(st, envs)
+    for k in ("surrogate", "value", "entropy", "approx_kl"):
+        torch.testing.assert_close(full[k], cheap[k], rtol=1e-5, atol=1e-6)
+    assert "rough_mse" in full and "rough_mse" not in cheap
+
+    calls = {"losses": 0, "actor_losses": 0}
+    for name in calls:
+        fn = getattr(ppo, name)
+        setattr(ppo, name, lambda *a, _fn=fn, _n=name: (calls.__setitem__(_n, calls[_n] + 1), _fn(*a))[1])
+    unet = [p.detach().clone() for p in pol.trcr.parameters()]
+    actor = [p.detach().clone() for p in pol.actor.parameters()]
+    stats = ppo.update(st, g)
+    assert calls == {"losses": 1, "actor_losses": 3} and stats["ppo/joint_minibatches"] == 1.0
+    assert any(not torch.equal(a, b) for a, b in zip(unet, pol.trcr.parameters()))  # the joint step trained T-RCr
+    assert any(not torch.equal(a, b) for a, b in zip(actor, pol.actor.parameters()))
+    assert math.isfinite(stats["loss/rough_mse"]) and math.isfinite(stats["loss/surrogate"])
+
+    ppo.model = dataclasses.replace(pol.cfg, joint_minibatches=0)  # 0: every minibatch is a joint step
+    calls.update(losses=0, actor_losses=0)
+    assert ppo.update(st, g)["ppo/joint_minibatches"] == 4.0 and calls == {"losses": 4, "actor_losses": 0}
 
 
 def test_cached_depth_features_equal_running_the_cnn_on_every_frame():

@@ -180,6 +180,9 @@ class BenchTrainCommand:
     """Physics and torch threads; 0 uses every core."""
     backend: Literal["mujoco", "warp"] = "mujoco"
     """Physics backend."""
+    joint_minibatches: int | None = None
+    """Paper model: minibatches per update that take the joint step on every loss (model.joint_minibatches;
+    0 = all); None keeps the preset's."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -603,11 +606,15 @@ def _bench_train(argv: list[str]) -> int:
     cfg = with_num_envs(get_preset(cmd.preset), cmd.num_envs)
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads, backend=cmd.backend),
                               train=dataclasses.replace(cfg.train, torch_threads=cmd.threads))
+    if cmd.joint_minibatches is not None:
+        cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, joint_minibatches=cmd.joint_minibatches))
     set_threads(cmd.threads)
     r = bench_train(cfg, iterations=cmd.iterations)
     it = r["collect_s"] + r["update_s"]
+    joint = (f"; joint steps per update {cfg.model.joint_minibatches or cfg.ppo.epochs * cfg.ppo.minibatches} of "
+             f"{cfg.ppo.epochs * cfg.ppo.minibatches}" if cfg.model.kind == "paper" else "")
     print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
-          f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations")
+          f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations{joint}")
     print(f"iteration {it:.2f} s = collection {r['collect_s']:.2f} s (env steps {r['env_step_s']:.2f} s, of which "
           f"depth {r['depth_s']:.2f} s; policy and bookkeeping {r['policy_s']:.2f} s) + update {r['update_s']:.2f} s")
     print("mean step reward per iteration (warm-up first): " + " ".join(f"{x:.4f}" for x in r["rewards"]))

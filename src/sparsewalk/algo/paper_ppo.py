@@ -77,10 +77,11 @@ class SequenceStorage(StepBuffers):
     """(T, N, ...) buffers of one rollout plus the recurrent state it started from."""
 
     def __init__(self, T: int, N: int, history_dim: int, critic_dim: int, depth_shape: tuple[int, ...] | None,
-                 foot_dim: int) -> None:
+                 foot_dim: int, actor_dim: int) -> None:
         self.T, self.N = T, N
         z = torch.zeros
         self.history = z(T, N, history_dim)
+        self.actor_in = z(T, N, actor_dim)
         self.critic_obs = z(T, N, critic_dim)
         self.next_obs = z(T, N, PROPRIO_DIM)
         self.next_valid = z(T, N)
@@ -134,18 +135,17 @@ class PaperPPO(PPO):
             keep = (1.0 - st.dones[t, envs])[:, None]
             h = {k: v * keep for k, v in out["state"].items()}
             outs.append(out)
-        stack = {"mean": torch.stack([o["mean"] for o in outs])}
+        stack = {k: torch.stack([o[k] for o in outs]) for k in ("mean", "actor_in")}
         for k in ("rough", "refined"):
             stack[k] = torch.stack([o[k] for o in outs]) if outs[0][k] is not None else None
         for k in outs[0]["est"]:
             stack[k] = torch.stack([o["est"][k] for o in outs])
         return stack
 
-    def losses(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
+    def _ppo_losses(self, st: SequenceStorage, envs: torch.Tensor, mean: torch.Tensor) -> dict[str, torch.Tensor]:
+        """PPO surrogate, value and entropy for the (T, B, 12) action means ``mean`` of ``envs``."""
         cfg, pol = self.cfg, self.policy
-        out = self.replay(st, envs, gen)
         sel = lambda x: x[:, envs]  # noqa: E731
-        mean = out["mean"]
         std = pol.log_std.exp().expand_as(mean)
         dist = torch.distributions.Normal(mean, std)
         log_probs = dist.log_prob(sel(st.actions)).sum(-1)
@@ -154,9 +154,25 @@ class PaperPPO(PPO):
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         ppo = ppo_loss(log_probs, sel(st.log_probs), adv, values, sel(st.values), sel(st.returns),
                        dist.entropy().sum(-1), cfg)
+        L = {"ppo": ppo.total, "surrogate": ppo.surrogate, "value": ppo.value, "entropy": ppo.entropy,
+             "total": ppo.total}
+        with torch.no_grad():
+            s_old, m_old = sel(st.sigma), sel(st.mu)
+            L["approx_kl"] = (torch.log(std / s_old) + (s_old.square() + (m_old - mean).square())
+                              / (2 * std.square()) - 0.5).sum(-1).mean()
+        return L
+
+    def actor_losses(self, st: SequenceStorage, envs: torch.Tensor) -> dict[str, torch.Tensor]:
+        """PPO alone, on the actor inputs recorded in the rollout: only the actor, critic and std learn."""
+        return self._ppo_losses(st, envs, self.policy.actor(st.actor_in[:, envs]))
+
+    def losses(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
+        """Every loss of the joint step: the whole model replayed over all T steps of ``envs``."""
+        pol = self.policy
+        out = self.replay(st, envs, gen)
+        sel = lambda x: x[:, envs]  # noqa: E731
+        L = self._ppo_losses(st, envs, out["mean"])
         tg = targets_from_critic(sel(st.critic_obs))
-        L: dict[str, torch.Tensor] = {"ppo": ppo.total, "surrogate": ppo.surrogate, "value": ppo.value,
-                                      "entropy": ppo.entropy}
         if out["rough"] is not None:
             L["rough_mse"] = (out["rough"] - tg["hb"]).square().mean()
             if pol.trcr.use_refine:
@@ -170,33 +186,33 @@ class PaperPPO(PPO):
         mu, logvar = out["mu"], out["logvar"]
         L["kl"] = (-0.5 * (1 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
         aux = [v for k, v in L.items() if k.endswith(("_mse", "_l1"))]
-        L["total"] = ppo.total + sum(aux) + self.model.kl_weight * L["kl"]
-        with torch.no_grad():
-            s_old, m_old = sel(st.sigma), sel(st.mu)
-            L["approx_kl"] = (torch.log(std / s_old) + (s_old.square() + (m_old - mean).square())
-                              / (2 * std.square()) - 0.5).sum(-1).mean()
+        L["total"] = L["ppo"] + sum(aux) + self.model.kl_weight * L["kl"]
         return L
 
     def update(self, st: SequenceStorage, gen: torch.Generator) -> dict[str, float]:
         cfg = self.cfg
         sums: dict[str, float] = {}
-        n = 0
+        counts: dict[str, int] = {}
         per = max(1, st.N // cfg.minibatches)
+        joint = self.model.joint_minibatches or cfg.epochs * cfg.minibatches
+        k = 0
         for _ in range(cfg.epochs):
             perm = torch.randperm(st.N, generator=gen)
             for i in range(cfg.minibatches):
                 envs = perm[i * per: (i + 1) * per]
-                L = self.losses(st, envs, gen)
+                L = self.losses(st, envs, gen) if k < joint else self.actor_losses(st, envs)
                 self.adapt_learning_rate(L["approx_kl"])
                 self.optimizer.zero_grad()
                 L["total"].backward()
                 average_gradients(self.policy)
                 torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
-                for k, v in L.items():
-                    sums[k] = sums.get(k, 0.0) + float(v.detach())
-                n += 1
-        out = {("ppo/kl" if k == "approx_kl" else f"loss/{k}"): v / max(n, 1) for k, v in sums.items()}
+                for name, v in L.items():
+                    sums[name] = sums.get(name, 0.0) + float(v.detach())
+                    counts[name] = counts.get(name, 0) + 1
+                k += 1
+        out = {("ppo/kl" if n == "approx_kl" else f"loss/{n}"): v / counts[n] for n, v in sums.items()}
+        out["ppo/joint_minibatches"] = float(min(joint, k))
         out["ppo/learning_rate"] = self.learning_rate
         out["ppo/action_std"] = self.policy.log_std.exp().mean().item()
         return out

@@ -590,10 +590,17 @@ class ModelConfig:
     """Base channels of the U-Net refine decoder (its width is the main CPU cost)."""
     kl_weight: float = 0.001
     """Weight of the KL term of the VAE latent."""
+    joint_minibatches: int = 0
+    """How many minibatches of each PPO update replay the whole model and take the joint step on every loss
+    (the first ones of the first epoch); 0 means all of them, as the paper trains. The other minibatches take a
+    PPO step on the actor, the critic and the action std alone, over the actor inputs [o_t, z, v, z^f, z^b]
+    recorded in the rollout: about 10x cheaper on CPU, at the price of fewer encoder and reconstruction steps."""
 
     def __post_init__(self) -> None:
         _positive(self, "adasmpl_window", "latent_dim", "unet_channels")
-        _non_negative(self, "kl_weight")
+        _non_negative(self, "kl_weight", "joint_minibatches")
+        _check(isinstance(self.joint_minibatches, int), "ModelConfig.joint_minibatches", self.joint_minibatches,
+               "an integer >= 0 (0: every minibatch)")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -274,7 +274,8 @@ class PaperPolicy(nn.Module):
              gt_map: torch.Tensor | None = None, use_gt: torch.Tensor | None = None, sample: bool = False,
              gen: torch.Generator | None = None, depth_features: torch.Tensor | None = None) -> dict:
         """history (B, H1*45) raw (unnormalised) o^H1; depth (B, 2, H, W); gt_map (B, 33, 17); use_gt (B,)
-        bool -> {'mean' (B, 12), 'rough', 'refined' (B, 33, 17) or None, 'est' (estimates), 'state'}."""
+        bool -> {'mean' (B, 12), 'actor_in' (B, 45 + 3 * latent + 3), 'rough', 'refined' (B, 33, 17) or None,
+        'est' (estimates), 'state'}."""
         x = self.prop_norm(history)
         z_prop, h_prop = self.estimator.encode_prop(x, state["prop"])
         rough = refined = extra = None
@@ -291,8 +292,8 @@ class PaperPolicy(nn.Module):
             hmap = gt_map
         est = self.estimator.estimate(z_prop, hmap, extra, sample=sample, gen=gen)
         # the actor sees the latent's mean (a sampled z would make PPO's ratios noisy); the sample feeds o_t+1
-        mean = self.actor(torch.cat([x[:, -PROPRIO_DIM:], est["mu"], est["v"], est["zf"], est["zb"]], -1))
-        return {"mean": mean, "rough": rough, "refined": refined, "est": est,
+        actor_in = torch.cat([x[:, -PROPRIO_DIM:], est["mu"], est["v"], est["zf"], est["zb"]], -1)
+        return {"mean": self.actor(actor_in), "actor_in": actor_in, "rough": rough, "refined": refined, "est": est,
                 "state": {"prop": h_prop, "trcr": h_trcr}}
 
     def value(self, critic_obs: torch.Tensor) -> torch.Tensor:

@@ -310,7 +310,7 @@ class PaperTrainer(Trainer):
         self.ppo = PaperPPO(self.policy, p, cfg.model)
         foot_dim = 100 if cfg.model.foot_target == "heightmap" else 4
         self.storage = SequenceStorage(p.num_steps, env.num_envs, env.policy_obs_dim, env.critic_obs_dim,
-                                       self.depth_shape, foot_dim)
+                                       self.depth_shape, foot_dim, self.policy.actor[0].in_features)
         n = env.num_envs
         self.hidden = self.policy.initial_state(n)
         use_ada = cfg.model.adasmpl and cfg.model.map_source == "reconstruction"
@@ -386,7 +386,8 @@ class PaperTrainer(Trainer):
             st.add(history=hist, critic_obs=crit, next_obs=next_obs, next_valid=torch.ones(env.num_envs),
                    foot_target=foot, new_frame=changed if changed is not None else torch.zeros(env.num_envs,
                                                                                               dtype=torch.bool),
-                   use_gt=use_gt, actions=actions, log_probs=logp, mu=mu, sigma=sigma, values=values,
+                   use_gt=use_gt, actor_in=out["actor_in"], actions=actions, log_probs=logp, mu=mu, sigma=sigma,
+                   values=values,
                    rewards=reward, dones=done.float())
             if st.depth is not None:
                 st.depth[st.step - 1] = self.obs["depth"].half()
