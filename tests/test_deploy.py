@@ -110,7 +110,12 @@ def test_hmap_gt_graph_takes_the_heightmaps_from_the_adapter(tiny_run_policy, tm
     meta = read_metadata(path)
     assert meta["heightmaps"]["body"]["shape"] == [33, 17] and meta["heightmaps"]["feet"]["shape"] == [4, 5, 5]
     layout = generate("stepping_stones_low", 2, TerrainConfig(), np.random.default_rng(0))
+    assert meta["heading"]["gain"] == cfg.env.commands.heading_gain  # how training steered (sim2sim does the same)
     sim = RecordingRobot(SimRobot(layout, meta, seed=0))
+    turned = SimRobot(layout, meta, seed=0)
+    turned.data.qpos[3:7] = [np.cos(0.3), 0.0, 0.0, np.sin(0.3)]  # 0.6 rad about z
+    assert turned.yaw() == pytest.approx(0.6) and sim.robot.yaw() == pytest.approx(0.0, abs=1e-6)
+    turned.close()
     r = runner(path, sim)
     for k in range(10):
         res = r.tick()

@@ -4,6 +4,7 @@ deterministic replay of recorded sensor logs. A real robot's adapter implements 
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from pathlib import Path
 
@@ -157,6 +158,11 @@ class SimRobot:
 
         roll, pitch = roll_pitch(d.qpos[3:7])
         return d.qpos[2] < -0.1 or abs(roll) > 0.8 or abs(pitch) > 1.0
+
+    def yaw(self) -> float:
+        """Base yaw in the world frame [rad], in (-pi, pi] (the simulated truth, for steering the command)."""
+        w, x, y, z = self.data.qpos[3:7] / np.linalg.norm(self.data.qpos[3:7])
+        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
     def close(self) -> None:
         if self.depth_cfg is not None:

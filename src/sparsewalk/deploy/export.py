@@ -88,6 +88,8 @@ def metadata(cfg: Config) -> dict:
                            "last_action(12)"],
         "proprio_scales": [float(x) for x in proprio_scales(e.obs)],
         "obs_clip": float(e.obs.clip),
+        # how training steered forward commands: 0 = none, else yaw-rate command = clip(-gain * yaw, yaw_range)
+        "heading": {"gain": float(e.commands.heading_gain), "yaw_range": [float(x) for x in e.commands.ang_vel_yaw]},
     }
     if dc.enabled:
         meta["depth"] = {

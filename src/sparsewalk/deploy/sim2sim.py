@@ -29,7 +29,10 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
         runner = PolicyRunner(onnx, robot, command=(vx, 0.0, 0.0))
         dt = 1.0 / meta["control_hz"]
         best, ok, reason = 0.0, False, ""
+        heading = meta.get("heading", {"gain": 0.0})
         for k in range(int(round(seconds / dt))):
+            if heading["gain"] > 0:  # steer back toward +x as training did (on a robot: the operator's command)
+                runner.command[2] = np.clip(-heading["gain"] * robot.yaw(), *heading["yaw_range"])
             res = runner.tick()
             if res.stopped:
                 reason = res.reason
