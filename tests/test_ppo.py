@@ -52,7 +52,23 @@ def test_running_norm_matches_batch_statistics():
         n.update(chunk)
     torch.testing.assert_close(n.mean, x.mean(0), atol=1e-4, rtol=0)
     torch.testing.assert_close(n.var, x.var(0, unbiased=False), atol=1e-3, rtol=1e-4)
-    assert float(n.count) == 1000
+    assert torch.all(n.count == 1000)
+
+
+def test_running_norm_learns_inputs_added_by_a_warm_start_and_loads_a_shared_count():
+    """Inputs with count 0 (added by a warm start) take their statistics from the data at once; the inherited
+    ones keep their long history. An older state dict with one shared count still loads."""
+    n = RunningNorm(4, eps=0.0, clip=100.0)
+    n.mean[:2], n.var[:2], n.count[:2] = torch.tensor([1.0, 2.0]), torch.tensor([4.0, 9.0]), 1e7
+    x = torch.randn(512, 4) * 0.01 + torch.tensor([1.0, 2.0, -0.3, -0.8])
+    n.update(x)
+    torch.testing.assert_close(n.mean[2:], x.mean(0)[2:], atol=1e-5, rtol=0)
+    torch.testing.assert_close(n.var[:2], torch.tensor([4.0, 9.0]), atol=1e-3, rtol=0)
+    assert n.count.tolist() == [1e7 + 512, 1e7 + 512, 512, 512]
+    old = {"mean": torch.zeros(4), "var": torch.ones(4), "count": torch.tensor(42.0, dtype=torch.float64)}
+    m = RunningNorm(4)
+    m.load_state_dict(old)
+    assert m.count.tolist() == [42.0] * 4
 
 
 def _params(trainer):

@@ -118,11 +118,12 @@ def test_hmap_gt_trains_and_resumes_exactly(terrain_cfg, tmp_path):
 
 
 def test_warm_start_from_a_blind_policy(tiny_cfg, terrain_cfg, tmp_path):
-    from sparsewalk.train.trainer import Trainer
+    from sparsewalk.train.trainer import Trainer, warm_start
 
     blind = Trainer(dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train,
                                                                              run_dir=str(tmp_path / "b"))), quiet=True)
     blind.ppo.learning_rate = 3e-5  # as if the adaptive schedule had brought it down
+    blind.policy.actor_norm.count.fill_(1e6)  # as if it had trained
     blind.save()
     blind.env.close()
     cfg = dataclasses.replace(terrain_cfg, train=dataclasses.replace(
@@ -132,6 +133,13 @@ def test_warm_start_from_a_blind_policy(tiny_cfg, terrain_cfg, tmp_path):
     w_old = blind.policy.actor[0].weight
     torch.testing.assert_close(w_new[:, :450], w_old)
     assert torch.all(w_new[:, 450:] == 0)
+    # the heightmap inputs start with no statistics of their own: the first batch sets them
+    norm = warm.policy.actor_norm
+    assert torch.all(norm.count[450:] == 0) and torch.all(norm.count[:450] == 1e6)
+    older = {k: (v[0].clone() if k.endswith("norm.count") else v) for k, v in blind.policy.state_dict().items()}
+    assert older["actor_norm.count"].dim() == 0  # a checkpoint from before the count was per input
+    warm_start(warm.policy, older)
+    assert torch.all(norm.count[450:] == 0) and torch.all(norm.count[:450] == 1e6)
     assert warm.ppo.learning_rate == cfg.ppo.learning_rate  # policy.pt carries no optimiser state
     warm.env.close()
     # from the training checkpoint the run starts at the lower, adapted learning rate

@@ -10,7 +10,9 @@ class RunningNorm(nn.Module):
     """Normalises (B, D) inputs with running statistics (Chan et al. parallel update).
 
     Statistics update only in training mode, via :meth:`update`; they are buffers, so they are saved in
-    the module's state dict and exported with the policy.
+    the module's state dict and exported with the policy. The sample count is kept per input, so inputs that
+    a warm start adds (count 0) learn their statistics from the first batch on, while the inherited ones keep
+    theirs.
     """
 
     def __init__(self, dim: int, eps: float = 1e-2, clip: float = 5.0) -> None:
@@ -18,7 +20,13 @@ class RunningNorm(nn.Module):
         self.eps, self.clip = eps, clip
         self.register_buffer("mean", torch.zeros(dim))
         self.register_buffer("var", torch.ones(dim))
-        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("count", torch.zeros(dim, dtype=torch.float64))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        count = state_dict.get(prefix + "count")
+        if count is not None and count.dim() == 0:  # checkpoints written before the count was per input
+            state_dict[prefix + "count"] = count.expand(self.count.shape).clone()
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -38,7 +46,7 @@ class RunningNorm(nn.Module):
             bm, bv = x.mean(0), x.var(0, unbiased=False)
         tot = self.count + b
         delta = bm - self.mean
-        w = float(b / tot)
+        w = (b / tot).float()
         self.mean += delta * w
         self.var.copy_((self.var * (1 - w) + bv * w + delta.square() * w * (1 - w)))
         self.count.copy_(tot)

@@ -37,12 +37,15 @@ def build_policy(cfg: Config, env: LocomotionEnv) -> ActorCritic:
 def warm_start(policy: ActorCritic, source: dict[str, torch.Tensor]) -> list[str]:
     """Copy a checkpoint's policy tensors into ``policy``; where this policy has more inputs (a wider first
     layer or normaliser), the checkpoint's part is copied into the leading slice and the rest keeps zero
-    weights / unit statistics. Returns the names of the tensors copied."""
+    weights and a zero sample count, so the normaliser learns the new inputs' statistics from the first
+    batch. Returns the names of the tensors copied."""
     own = policy.state_dict()
     copied = []
     with torch.no_grad():
         for name, dst in own.items():
             src = source.get(name)
+            if src is not None and name.endswith("norm.count") and src.dim() == 0 < dst.dim():
+                src = src.expand(source[name[: -len("count")] + "mean"].shape)  # an older, shared count
             if src is None or src.dim() != dst.dim():
                 continue
             if src.shape == dst.shape:
