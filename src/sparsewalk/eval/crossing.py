@@ -100,6 +100,7 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
     total_td = float(touchdowns.sum())
     return {
         "terrain": terrain, "level": level, "robots": n, "tiles": len(per_tile), "vx": vx, "seed": seed,
+        "heading_gain": ecfg.env.commands.heading_gain, "tiles_from": "Appendix B (default TerrainConfig)",
         "success_rate": float(success.float().mean()),
         "traversal_rate": float(traversal.mean()), "traversal_std": float(traversal.std()) if n > 1 else 0.0,
         "mev": float(violations.sum()) / total_td if total_td else 0.0,
@@ -112,12 +113,16 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
 def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
     lines = [f"# Crossing eval: `{checkpoint}`", "",
              "Success: crossing the whole sparse part (>= 6 m) without a fall. Traversal: progress before a "
-             "fall / sparse length. MEV: touchdowns in an edge mask / all touchdowns.", "",
-             "| terrain | level | robots | tiles | vx cmd | success | traversal | MEV | MAE [cm] |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "fall / sparse length. MEV: touchdowns in an edge mask / all touchdowns. Tiles: Appendix B's (the "
+             "default TerrainConfig), whatever the checkpoint trained on. Every robot starts on the start platform "
+             "with a constant forward command; with a heading gain K > 0 (as trained) its yaw-rate command is "
+             "clip(-K yaw, ±1.2 rad/s), steering it back along the track.", "",
+             "| terrain | level | robots | tiles | vx cmd | heading gain | success | traversal | MEV | MAE [cm] |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         mae = f"{r['mae_cm']:.2f}" if "mae_cm" in r else "—"
         lines.append(f"| {r['terrain']} | {r['level']} | {r['robots']} | {r['tiles']} | {r['vx']:.2f} | "
+                     f"{r.get('heading_gain', 0.0):g} | "
                      f"{r['success_rate']:.3f} | {r['traversal_rate']:.3f} ± {r['traversal_std']:.3f} | "
                      f"{r['mev']:.3f} | {mae} |")
     return "\n".join(lines) + "\n"
