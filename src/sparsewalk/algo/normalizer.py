@@ -6,6 +6,12 @@ import torch
 from torch import nn
 
 
+def per_input_count(count: torch.Tensor, dim: int) -> torch.Tensor:
+    """A ``RunningNorm`` sample count as (dim,): checkpoints written before the count was kept per input
+    store one shared 0-dim count."""
+    return count.expand(dim).clone() if count.dim() == 0 else count
+
+
 class RunningNorm(nn.Module):
     """Normalises (B, D) inputs with running statistics (Chan et al. parallel update).
 
@@ -24,8 +30,8 @@ class RunningNorm(nn.Module):
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
         count = state_dict.get(prefix + "count")
-        if count is not None and count.dim() == 0:  # checkpoints written before the count was per input
-            state_dict[prefix + "count"] = count.expand(self.count.shape).clone()
+        if count is not None:
+            state_dict[prefix + "count"] = per_input_count(count, self.count.shape[0])
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     @torch.no_grad()

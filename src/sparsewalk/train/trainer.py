@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from sparsewalk.algo.actor_critic import ActorCritic
 from sparsewalk.algo.gae import compute_gae
+from sparsewalk.algo.normalizer import per_input_count
 from sparsewalk.algo.ppo import PPO
 from sparsewalk.algo.storage import RolloutStorage
 from sparsewalk.config import Config
@@ -44,8 +45,8 @@ def warm_start(policy: ActorCritic, source: dict[str, torch.Tensor]) -> list[str
     with torch.no_grad():
         for name, dst in own.items():
             src = source.get(name)
-            if src is not None and name.endswith("norm.count") and src.dim() == 0 < dst.dim():
-                src = src.expand(source[name[: -len("count")] + "mean"].shape)  # an older, shared count
+            if src is not None and name.endswith("norm.count"):  # an older checkpoint's count is shared
+                src = per_input_count(src, source[name[: -len("count")] + "mean"].shape[0])
             if src is None or src.dim() != dst.dim():
                 continue
             if src.shape == dst.shape:
