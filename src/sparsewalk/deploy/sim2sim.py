@@ -20,6 +20,8 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     from sparsewalk.terrain.generators import generate, resolve_type
 
     _, meta = load_graph(onnx)
+    heading = meta.get("heading", {"gain": 0.0})  # graphs exported before it was recorded: no steering
+    dt = 1.0 / meta["control_hz"]
     kind = resolve_type(terrain)
     rng = np.random.default_rng(seed)
     success, traversal, stops = [], [], []
@@ -27,9 +29,7 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
         layout = generate(kind, level, TerrainConfig(), rng)
         robot = SimRobot(layout, meta, seed=seed * 1000 + e, **robot_kw)
         runner = PolicyRunner(onnx, robot, command=(vx, 0.0, 0.0))
-        dt = 1.0 / meta["control_hz"]
         best, ok, reason = 0.0, False, ""
-        heading = meta.get("heading", {"gain": 0.0})
         for k in range(int(round(seconds / dt))):
             if heading["gain"] > 0:  # steer back toward +x as training did (on a robot: the operator's command)
                 runner.command[2] = np.clip(-heading["gain"] * robot.yaw(), *heading["yaw_range"])
