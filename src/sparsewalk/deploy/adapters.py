@@ -4,7 +4,6 @@ deterministic replay of recorded sensor logs. A real robot's adapter implements 
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from pathlib import Path
 
@@ -161,8 +160,9 @@ class SimRobot:
 
     def yaw(self) -> float:
         """Base yaw in the world frame [rad], in (-pi, pi] (the simulated truth, for steering the command)."""
-        w, x, y, z = self.data.qpos[3:7] / np.linalg.norm(self.data.qpos[3:7])
-        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        from sparsewalk.deploy.runner import yaw
+
+        return yaw(self.data.qpos[3:7])
 
     def close(self) -> None:
         if self.depth_cfg is not None:

@@ -73,6 +73,12 @@ def roll_pitch(quat: np.ndarray) -> tuple[float, float]:
     return roll, pitch
 
 
+def yaw(quat: np.ndarray) -> float:
+    """Yaw [rad] in (-pi, pi] of a (w, x, y, z) body-to-world quaternion."""
+    w, x, y, z = quat / np.linalg.norm(quat)
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
 def depth_to_input(frame: DepthFrame, meta: dict) -> np.ndarray:
     """A metric frame -> the (H, W) policy input: crop to the trained field of view around the principal
     point, nearest-neighbour resize, invalid -> far, clip, normalise (metadata ``depth``)."""
