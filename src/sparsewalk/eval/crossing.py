@@ -116,7 +116,7 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
              "fall / sparse length. MEV: touchdowns in an edge mask / all touchdowns. Tiles: Appendix B's (the "
              "default TerrainConfig), whatever the checkpoint trained on. Every robot starts on the start platform "
              "with a constant forward command; with a heading gain K > 0 (as trained) its yaw-rate command is "
-             "clip(-K yaw, ±1.2 rad/s), steering it back along the track.", "",
+             "clip(-K yaw) within the trained yaw-rate range, steering it back along the track.", "",
              "| terrain | level | robots | tiles | vx cmd | heading gain | success | traversal | MEV | MAE [cm] |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
