@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -273,3 +274,66 @@ def test_info_prints_every_block(capsys):
     for block in ("T-RCr depth CNN", "T-RCr U-Net refine", "I-E map encoder", "I-E fusion", "actor MLP"):
         assert block in out
     assert int(out.strip().splitlines()[-1].split("=")[1]) > 1_000_000
+
+
+def _teacher_checkpoint(tiny_paper, tmp_path):
+    """An (untrained) hmap_gt MLP policy with the tiny config's sizes, saved as a slim checkpoint."""
+    from sparsewalk.algo.actor_critic import ActorCritic
+    from sparsewalk.env.observations import obs_dims
+    from sparsewalk.train import checkpoint as ckpt
+
+    t = get_preset("hmap_gt")
+    t = dataclasses.replace(t, env=dataclasses.replace(t.env, terrain="stepping_stones"),
+                            ppo=dataclasses.replace(t.ppo, actor_hidden=(32,), critic_hidden=(32,)))
+    a, c = obs_dims(t.env)
+    torch.manual_seed(3)
+    pol = ActorCritic(a, c, 12, (32,), (32,), 0.5, True)
+    with torch.no_grad():
+        pol.actor_norm.update(torch.randn(64, a))
+        pol.critic_norm.update(torch.randn(64, c))
+    path = tmp_path / "teacher.pt"
+    ckpt.save(path, {"config": t.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0,
+                     "policy": pol.state_dict()})
+    return path, pol
+
+
+def test_distillation_from_an_hmap_gt_teacher(tiny_paper, tmp_path):
+    from sparsewalk.train.trainer import make_trainer, teacher_input
+
+    path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
+    cfg = dataclasses.replace(tiny_paper, train=dataclasses.replace(tiny_paper.train, teacher=str(path),
+                                                                    teacher_mix=(1.0, 0.0), teacher_mix_iterations=2))
+    assert cfg.train.teacher_probability(0) == 1.0 and cfg.train.teacher_probability(1) == 0.5
+    assert cfg.train.teacher_probability(5) == 0.0
+    tr = make_trainer(cfg, quiet=True)
+    # the critic, its normaliser, the action std and the o_t normaliser start from the teacher's
+    torch.testing.assert_close(tr.policy.critic[0].weight, teacher.critic[0].weight)
+    torch.testing.assert_close(tr.policy.log_std, teacher.log_std)
+    torch.testing.assert_close(tr.policy.prop_norm.mean, teacher.actor_norm.mean[:450])
+    hist, crit = tr.obs["policy"], tr.obs["critic"]
+    expect = teacher.action_mean(teacher_input(hist, crit))
+    stats = tr.train_iteration()
+    st = tr.storage
+    # iteration 0 acts with the teacher everywhere, and the recorded targets are its action means
+    torch.testing.assert_close(st.teacher_mu[0], expect)
+    torch.testing.assert_close(st.actions, st.teacher_mu)
+    assert stats["distill/teacher_p"] == 1.0
+    assert "loss/action_mse" in stats and math.isfinite(stats["loss/action_mse"])
+    assert "loss/surrogate" not in stats and "loss/refined_l1" in stats
+    # at iteration 2 the mix is 0: the student acts with its own mean
+    tr.train_iteration()
+    tr.train_iteration()
+    torch.testing.assert_close(st.actions, st.mu)
+    tr.env.close()
+
+
+def test_distillation_refuses_a_teacher_without_ground_truth_maps(tiny_paper, tmp_path):
+    from sparsewalk.train.checkpoint import CheckpointError
+    from sparsewalk.train.trainer import make_trainer
+
+    with pytest.raises(CheckpointError, match="not an MLP policy over the ground-truth maps"):
+        make_trainer(dataclasses.replace(tiny_paper, train=dataclasses.replace(
+            tiny_paper.train, teacher=str(Path(__file__).parents[1] / "checkpoints/flat_blind/policy.pt"))), quiet=True)
+    with pytest.raises(ConfigError, match="TrainConfig.teacher"):
+        flat = get_preset("flat_blind")
+        dataclasses.replace(flat, train=dataclasses.replace(flat.train, teacher="x.pt"))

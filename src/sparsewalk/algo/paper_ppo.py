@@ -89,6 +89,7 @@ class SequenceStorage(StepBuffers):
         self.depth = z(T, N, *depth_shape, dtype=torch.float16) if depth_shape else None
         self.new_frame = torch.ones(T, N, dtype=torch.bool)
         self.use_gt = torch.zeros(T, N, dtype=torch.bool)
+        self.teacher_mu = z(T, N, 12)
         self.actions = z(T, N, 12)
         self.log_probs = z(T, N)
         self.mu = z(T, N, 12)
@@ -105,9 +106,12 @@ class SequenceStorage(StepBuffers):
 class PaperPPO(PPO):
     """Owns the optimiser; :meth:`update` replays every rollout sequence from its start state."""
 
-    def __init__(self, policy: PaperPolicy, cfg: PPOConfig, model: ModelConfig) -> None:
+    def __init__(self, policy: PaperPolicy, cfg: PPOConfig, model: ModelConfig, distill: bool = False) -> None:
         super().__init__(policy, cfg)
         self.model = model
+        self.distill = distill
+        """Distillation (``--train.teacher``): MSE to the teacher's action means (``st.teacher_mu``) and the
+        value loss replace the PPO surrogate and entropy; the learning rate stays fixed."""
 
     def replay(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
         """Run the policy over all T steps of ``envs``; returns (T, B, ...) outputs."""
@@ -185,8 +189,12 @@ class PaperPPO(PPO):
             min=1.0)
         mu, logvar = out["mu"], out["logvar"]
         L["kl"] = (-0.5 * (1 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
+        if self.distill:  # the surrogate and entropy are not optimised: keep them out of the logs
+            L = {k: v for k, v in L.items() if k not in ("ppo", "surrogate", "entropy", "total")}
+            L["action_mse"] = (out["mean"] - sel(st.teacher_mu)).square().mean()
         aux = [v for k, v in L.items() if k.endswith(("_mse", "_l1"))]
-        L["total"] = L["ppo"] + sum(aux) + self.model.kl_weight * L["kl"]
+        base = self.cfg.value_coef * L["value"] if self.distill else L["ppo"]
+        L["total"] = base + sum(aux) + self.model.kl_weight * L["kl"]
         return L
 
     def update(self, st: SequenceStorage, gen: torch.Generator) -> dict[str, float]:
@@ -200,8 +208,9 @@ class PaperPPO(PPO):
             perm = torch.randperm(st.N, generator=gen)
             for i in range(cfg.minibatches):
                 envs = perm[i * per: (i + 1) * per]
-                L = self.losses(st, envs, gen) if k < joint else self.actor_losses(st, envs)
-                self.adapt_learning_rate(L["approx_kl"])
+                L = self.losses(st, envs, gen) if k < joint or self.distill else self.actor_losses(st, envs)
+                if not self.distill:
+                    self.adapt_learning_rate(L["approx_kl"])
                 self.optimizer.zero_grad()
                 L["total"].backward()
                 average_gradients(self.policy)

@@ -624,9 +624,30 @@ class TrainConfig:
     learning rate when it is lower than ppo.learning_rate: a trained policy's KL-adapted rate is often 10-50x
     lower, and the first full-rate Adam steps would undo what it learned."""
 
+    teacher: str = ""
+    """Distil the paper's model from this checkpoint (a warm start; ``--model.kind paper`` only): an MLP policy
+    that sees the ground-truth maps (preset ``hmap_gt``). Its critic, action std and o_t normaliser are
+    copied, and every minibatch takes one step on MSE(action mean, the teacher's action mean) + the value loss
+    + every reconstruction and estimator loss, in place of the PPO surrogate and entropy (DAgger: the envs act
+    with the teacher's action with probability ``teacher_mix``, else with the student's mean)."""
+    teacher_mix: tuple[float, float] = (1.0, 0.0)
+    """(first, last) probability that an env acts with the teacher's action in a step of distillation,
+    interpolated linearly over the first ``teacher_mix_iterations`` iterations, then held at last."""
+    teacher_mix_iterations: int = 40
+    """Iterations over which ``teacher_mix`` goes from its first value to its last."""
+
     def __post_init__(self) -> None:
-        _positive(self, "max_iterations", "save_interval")
+        _positive(self, "max_iterations", "save_interval", "teacher_mix_iterations")
         _non_negative(self, "torch_threads")
+        mix = self.teacher_mix
+        _check(len(mix) == 2 and all(0.0 <= float(m) <= 1.0 for m in mix), "TrainConfig.teacher_mix", mix,
+               "two probabilities in [0, 1]: (first, last)")
+
+    def teacher_probability(self, iteration: int) -> float:
+        """The probability that an env acts with the teacher's action at ``iteration``."""
+        a, b = self.teacher_mix
+        f = min(1.0, iteration / self.teacher_mix_iterations)
+        return a + (b - a) * f
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -653,6 +674,8 @@ class Config:
                f"a range below one frame period ({1.0 / dc.rate_hz:g} s)")
         _check(not (dc.enabled and self.env.terrain == "flat"), "EnvConfig.depth.enabled", dc.enabled,
                "True only with a terrain ('mixed' or a tile type): the depth camera ray casts the tiles")
+        _check(not self.train.teacher or self.model.kind == "paper", "TrainConfig.teacher", self.train.teacher,
+               "empty unless --model.kind paper (distillation trains the paper's model from an MLP teacher)")
         if self.model.kind == "paper":
             e, m = self.env, self.model
             _check(e.privileged_heightmaps, "EnvConfig.privileged_heightmaps", e.privileged_heightmaps,

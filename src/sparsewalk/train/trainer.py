@@ -111,6 +111,7 @@ class Trainer:
                     self.ppo.learning_rate = float(lr)
                     for group in self.ppo.optimizer.param_groups:
                         group["lr"] = self.ppo.learning_rate
+            self._fresh_start()
             self.obs = self.env.reset()
         self.writer = None
         self._recent: dict[str, list[float]] = {}
@@ -122,6 +123,9 @@ class Trainer:
         self.ppo = PPO(self.policy, cfg.ppo)
         self.storage = RolloutStorage(cfg.ppo.num_steps, self.env.num_envs, self.env.policy_obs_dim,
                                       self.env.critic_obs_dim, self.env.num_actions)
+
+    def _fresh_start(self) -> None:
+        """Hook for a run that starts afresh (not ``--resume``), after any ``--train.init-from``."""
 
     def _extra_state(self) -> dict:
         """Learner state beyond the policy and optimiser that an exact resume needs."""
@@ -311,7 +315,8 @@ class PaperTrainer(Trainer):
         self.depth_shape = (dc.frames, dc.height, dc.width) if dc.enabled else None
         p = cfg.ppo
         self.policy = PaperPolicy.from_config(cfg)
-        self.ppo = PaperPPO(self.policy, p, cfg.model)
+        self.teacher = load_teacher(cfg, env) if cfg.train.teacher else None
+        self.ppo = PaperPPO(self.policy, p, cfg.model, distill=self.teacher is not None)
         foot_dim = 100 if cfg.model.foot_target == "heightmap" else 4
         self.storage = SequenceStorage(p.num_steps, env.num_envs, env.policy_obs_dim, env.critic_obs_dim,
                                        self.depth_shape, foot_dim, self.policy.actor[0].in_features)
@@ -321,6 +326,10 @@ class PaperTrainer(Trainer):
         self.adasmpl = AdaSmpl(n, cfg.model.adasmpl_window, use_ada, self.gen)
         self.depth_feats: torch.Tensor | None = None
         self.seen_version = torch.full((n,), -1, dtype=torch.long)
+
+    def _fresh_start(self) -> None:
+        if self.teacher is not None:
+            copy_from_teacher(self.policy, self.teacher)
 
     def _extra_state(self) -> dict:
         return {"hidden": {k: v.clone() for k, v in self.hidden.items()}, "adasmpl": self.adasmpl.state_dict()}
@@ -365,6 +374,7 @@ class PaperTrainer(Trainer):
         pol.eval()
         env.set_iteration(self.iteration)
         st.h0 = {k: v.clone() for k, v in self.hidden.items()}
+        teacher_p = self.cfg.train.teacher_probability(self.iteration)
         env_s = 0.0
         depth_s0 = env.depth.seconds if env.depth is not None else 0.0
         for _ in range(self.cfg.ppo.num_steps):
@@ -377,7 +387,13 @@ class PaperTrainer(Trainer):
                            use_gt=self.adasmpl.use_gt, depth_features=self.depth_feats)
             mu = out["mean"]
             sigma = pol.log_std.exp().expand_as(mu)
-            actions = mu + sigma * torch.randn(mu.shape, generator=self.gen)
+            if self.teacher is not None:  # DAgger: the teacher's action or the student's mean
+                teacher_mu = self.teacher.action_mean(teacher_input(hist, crit))
+                st.teacher_mu[st.step] = teacher_mu
+                by_teacher = torch.rand(env.num_envs, generator=self.gen) < teacher_p
+                actions = torch.where(by_teacher[:, None], teacher_mu, mu)
+            else:
+                actions = mu + sigma * torch.randn(mu.shape, generator=self.gen)
             logp = torch.distributions.Normal(mu, sigma).log_prob(actions).sum(-1)
             values = pol.value(crit)
             use_gt = self.adasmpl.use_gt.clone()
@@ -407,7 +423,58 @@ class PaperTrainer(Trainer):
         depth_s = (env.depth.seconds - depth_s0) if env.depth is not None else 0.0
         return {"collect/step_reward": st.rewards.mean().item(), "adasmpl/p_smpl": self.adasmpl.p,
                 "adasmpl/gt_share": float(self.adasmpl.use_gt.float().mean()),
-                "time/env_step_s": env_s, "time/depth_s": depth_s}
+                "time/env_step_s": env_s, "time/depth_s": depth_s,
+                **({"distill/teacher_p": teacher_p} if self.teacher is not None else {})}
+
+
+def teacher_input(history: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
+    """The input of an ``hmap_gt`` teacher: the (noisy) o_t history and the ground-truth H^b, H^f, which the
+    paper model's critic input [o_t, v, contacts, H^b, H^f] carries."""
+    from sparsewalk.env.observations import PRIVILEGED_DIM, PROPRIO_DIM
+
+    return torch.cat([history, critic_obs[:, PROPRIO_DIM + PRIVILEGED_DIM:]], -1)
+
+
+def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
+    """The ``--train.teacher`` policy, checked against the student's observations."""
+    from sparsewalk.env.observations import HEIGHTMAP_DIM
+    from sparsewalk.eval.policy_io import load_policy
+
+    teacher, tcfg, _ = load_policy(cfg.train.teacher)
+    path = cfg.train.teacher
+    if not isinstance(teacher, ActorCritic) or not tcfg.env.policy_heightmaps:
+        raise ckpt.CheckpointError(
+            f"teacher {path} (preset {tcfg.preset!r}) is not an MLP policy over the ground-truth maps: allowed a "
+            "checkpoint of preset 'hmap_gt' (--model.kind mlp with --env.policy-heightmaps)")
+    want = env.policy_obs_dim + HEIGHTMAP_DIM
+    got = teacher.actor[0].in_features
+    if got != want or tcfg.env.obs.history != cfg.env.obs.history:
+        raise ckpt.CheckpointError(
+            f"teacher {path} takes {got} inputs (o_t history of {tcfg.env.obs.history}), but this run gives "
+            f"{want} (history of {cfg.env.obs.history}): pass --env.obs.history {tcfg.env.obs.history}")
+    for p in teacher.parameters():
+        p.requires_grad_(False)
+    return teacher
+
+
+def copy_from_teacher(student, teacher: ActorCritic) -> list[str]:
+    """Start the student's critic, critic normaliser and action std from the teacher's (same inputs), and its
+    o_t-history normaliser from the first part of the teacher's. Returns what was copied."""
+    copied = []
+    with torch.no_grad():
+        own = dict(student.named_parameters()) | dict(student.named_buffers())
+        src = dict(teacher.named_parameters()) | dict(teacher.named_buffers())
+        for name, dst in own.items():
+            if name.startswith(("critic", "log_std")) and name in src and src[name].shape == dst.shape:
+                dst.copy_(src[name])
+                copied.append(name)
+        for k in ("mean", "var", "count"):
+            d = getattr(student.prop_norm, k)
+            s = per_input_count(teacher.actor_norm.count, teacher.actor_norm.mean.shape[0]) if k == "count" else \
+                getattr(teacher.actor_norm, k)
+            d.copy_(s[: d.shape[0]])
+            copied.append(f"prop_norm.{k}")
+    return copied
 
 
 def make_trainer(cfg: Config, resume: bool = False, quiet: bool = False) -> Trainer:
