@@ -337,3 +337,25 @@ def test_distillation_refuses_a_teacher_without_ground_truth_maps(tiny_paper, tm
     with pytest.raises(ConfigError, match="TrainConfig.teacher"):
         flat = get_preset("flat_blind")
         dataclasses.replace(flat, train=dataclasses.replace(flat.train, teacher="x.pt"))
+
+
+def test_gt_map_eval_diagnostic_feeds_the_estimator_the_ground_truth():
+    from sparsewalk.algo.actor_critic import ActorCritic
+    from sparsewalk.algo.paper_ppo import targets_from_critic
+    from sparsewalk.eval.policy_io import deterministic_actor
+
+    pol = make_policy().eval()
+    B = 3
+    obs = {"policy": torch.randn(B, 450), "critic": torch.randn(B, 713), "depth": torch.rand(B, 2, 58, 87) - 0.5}
+    gt = targets_from_critic(obs["critic"])["hb"]
+    with torch.no_grad():
+        want = pol.step(obs["policy"], obs["depth"], pol.initial_state(B), gt_map=gt,
+                        use_gt=torch.ones(B, dtype=torch.bool))
+        own = pol.step(obs["policy"], obs["depth"], pol.initial_state(B))
+    diag = deterministic_actor(pol, gt_map=True)
+    torch.testing.assert_close(diag(obs), want["mean"])
+    torch.testing.assert_close(diag.last_map, own["refined"])  # the reconstruction is still what is scored
+    torch.testing.assert_close(deterministic_actor(pol)(obs), own["mean"])
+    assert not torch.allclose(want["mean"], own["mean"])
+    with pytest.raises(ValueError, match="terrain reconstructor"):
+        deterministic_actor(ActorCritic(450, 713, 12, (32,), (32,), 1.0, True), gt_map=True)

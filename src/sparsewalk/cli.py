@@ -86,6 +86,10 @@ class EvalCommand:
     """Crossing eval: randomly generated tiles the robots are spread over (the paper: 10)."""
     vx: float = 0.8
     """Crossing eval: forward velocity command [m/s]."""
+    gt_map: bool = False
+    """Crossing eval, diagnostic for a policy with a terrain reconstructor: feed its estimator the ground-truth
+    H^b instead of its reconstruction (as AdaSmpl does in training), to tell reconstruction errors from policy
+    errors. The report says so; the reconstruction MAE is still measured."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -417,9 +421,13 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     sparse = ["stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps"]
     types = sparse if cmd.terrain == "all" else [resolve_type(cmd.terrain)]
     levels = list(range(10)) if cmd.level == -1 else [cmd.level]
-    act = deterministic_actor(policy)
+    try:
+        act = deterministic_actor(policy, gt_map=cmd.gt_map)
+    except ValueError as e:
+        raise ConfigError(f"invalid option --gt-map for {cmd.checkpoint} (preset {cfg.preset!r}): {e}") from None
     rows = [evaluate_crossing(act, cfg, t, lv, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
-                              progress=not cmd.quiet) for t in types for lv in levels]
+                              progress=not cmd.quiet) | ({"map_input": "ground_truth"} if cmd.gt_map else {})
+            for t in types for lv in levels]
     prefix = Path(cmd.out) if cmd.out else Path(cmd.checkpoint).with_name("crossing_report")
     jp, mp = write_crossing(rows, prefix, cmd.checkpoint)
     print(crossing_markdown(rows, cmd.checkpoint))

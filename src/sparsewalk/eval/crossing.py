@@ -125,6 +125,10 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
                      f"{r.get('heading_gain', 0.0):g} | "
                      f"{r['success_rate']:.3f} | {r['traversal_rate']:.3f} ± {r['traversal_std']:.3f} | "
                      f"{r['mev']:.3f} | {mae} |")
+    if any(r.get("map_input") == "ground_truth" for r in rows):
+        lines += ["", "**Diagnostic run (`--gt-map`):** the estimator was fed the ground-truth H^b instead of the "
+                  "reconstruction, so these rates are not the deployable policy's; the MAE is still that of its "
+                  "reconstruction."]
     return "\n".join(lines) + "\n"
 
 

@@ -49,9 +49,10 @@ class Actor:
     recurrent state: call :meth:`done` with the envs whose episode ended after every env step.
     ``last_map`` is the reconstruction (N, 33, 17) of the last call, or None."""
 
-    def __init__(self, policy) -> None:
+    def __init__(self, policy, gt_map: bool = False) -> None:
         self.policy = policy
         self.recurrent = not isinstance(policy, ActorCritic)
+        self.gt_map = gt_map
         self.state: dict[str, torch.Tensor] | None = None
         self.last_map: torch.Tensor | None = None
 
@@ -64,8 +65,9 @@ class Actor:
         n = obs["policy"].shape[0]
         if self.state is None:
             self.state = self.policy.initial_state(n)
-        gt = targets_from_critic(obs["critic"])["hb"] if self.policy.source == "ground_truth" else None
-        out = self.policy.step(obs["policy"], obs.get("depth"), self.state, gt_map=gt)
+        gt = targets_from_critic(obs["critic"])["hb"] if self.policy.source == "ground_truth" or self.gt_map else None
+        use_gt = torch.ones(n, dtype=torch.bool) if self.gt_map else None
+        out = self.policy.step(obs["policy"], obs.get("depth"), self.state, gt_map=gt, use_gt=use_gt)
         self.state = out["state"]
         self.last_map = out["refined"]
         return out["mean"]
@@ -82,6 +84,11 @@ class Actor:
                 v[ended] = 0.0
 
 
-def deterministic_actor(policy) -> Actor:
-    """The :class:`Actor` of a loaded policy (either model kind)."""
-    return Actor(policy)
+def deterministic_actor(policy, gt_map: bool = False) -> Actor:
+    """The :class:`Actor` of a loaded policy (either model kind). ``gt_map`` (a diagnostic for a policy with a
+    reconstructor) feeds its estimator the ground-truth H^b instead of the reconstruction, as AdaSmpl does in
+    training; the reconstruction still runs, so its error is still measured."""
+    if gt_map and (isinstance(policy, ActorCritic) or policy.trcr is None):
+        raise ValueError("the ground-truth-map diagnostic needs a policy with a terrain reconstructor (a paper "
+                         "model with --model.map-source reconstruction)")
+    return Actor(policy, gt_map=gt_map)
