@@ -298,7 +298,8 @@ def _teacher_checkpoint(tiny_paper, tmp_path):
 
 
 def test_distillation_from_an_hmap_gt_teacher(tiny_paper, tmp_path):
-    from sparsewalk.train.trainer import make_trainer, teacher_input
+    from sparsewalk.algo.paper_ppo import teacher_input
+    from sparsewalk.train.trainer import make_trainer
 
     path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
     cfg = dataclasses.replace(tiny_paper, train=dataclasses.replace(tiny_paper.train, teacher=str(path),

@@ -37,6 +37,12 @@ def targets_from_critic(critic_obs: torch.Tensor) -> dict[str, torch.Tensor]:
             "v": critic_obs[..., V_SLICE], "o": critic_obs[..., :PROPRIO_DIM]}
 
 
+def teacher_input(history: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
+    """The input of an ``hmap_gt`` teacher (distillation): the (noisy) o_t history and the ground-truth H^b, H^f,
+    which the critic input [o_t, v, contacts, H^b, H^f] carries."""
+    return torch.cat([history, critic_obs[..., HB_SLICE.start:]], -1)
+
+
 class AdaSmpl:
     """p_smpl = tanh(CV(R)) over the returns R of the last ``window`` finished episodes (all terrain classes
     together); each env draws per episode whether its policy sees the ground-truth map instead of the

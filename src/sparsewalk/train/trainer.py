@@ -367,7 +367,7 @@ class PaperTrainer(Trainer):
 
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
-        from sparsewalk.algo.paper_ppo import targets_from_critic
+        from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
 
         env, pol, st = self.env, self.policy, self.storage
         st.clear()
@@ -427,14 +427,6 @@ class PaperTrainer(Trainer):
                 **({"distill/teacher_p": teacher_p} if self.teacher is not None else {})}
 
 
-def teacher_input(history: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tensor:
-    """The input of an ``hmap_gt`` teacher: the (noisy) o_t history and the ground-truth H^b, H^f, which the
-    paper model's critic input [o_t, v, contacts, H^b, H^f] carries."""
-    from sparsewalk.env.observations import PRIVILEGED_DIM, PROPRIO_DIM
-
-    return torch.cat([history, critic_obs[:, PROPRIO_DIM + PRIVILEGED_DIM:]], -1)
-
-
 def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
     """The ``--train.teacher`` policy, checked against the student's observations."""
     from sparsewalk.env.observations import HEIGHTMAP_DIM
@@ -468,11 +460,10 @@ def copy_from_teacher(student, teacher: ActorCritic) -> list[str]:
             if name.startswith(("critic", "log_std")) and name in src and src[name].shape == dst.shape:
                 dst.copy_(src[name])
                 copied.append(name)
-        for k in ("mean", "var", "count"):
-            d = getattr(student.prop_norm, k)
-            s = per_input_count(teacher.actor_norm.count, teacher.actor_norm.mean.shape[0]) if k == "count" else \
-                getattr(teacher.actor_norm, k)
-            d.copy_(s[: d.shape[0]])
+        src_norm, n = teacher.actor_norm, student.prop_norm.mean.shape[0]
+        count = per_input_count(src_norm.count, src_norm.mean.shape[0])
+        for k, v in (("mean", src_norm.mean), ("var", src_norm.var), ("count", count)):
+            getattr(student.prop_norm, k).copy_(v[:n])
             copied.append(f"prop_norm.{k}")
     return copied
 
