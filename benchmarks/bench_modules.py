@@ -2,7 +2,9 @@
 
     python benchmarks/bench_modules.py [--batch 1536] [--threads 2]
 
-Prints one line per block (median of 3 runs after a warm-up) and the U-Net refine decoder at several widths.
+Prints one line per block (median of 3 runs after a warm-up) and the U-Net refine decoder at several widths,
+then the time of one optimiser step on a replayed minibatch of T = 24 steps x batch / 24 envs: the joint step
+on every loss (the paper's update) against a T-RCr-only step (``--model.trcr-epochs``).
 """
 
 from __future__ import annotations
@@ -14,7 +16,9 @@ import time
 import torch
 
 from sparsewalk.algo.actor_critic import mlp
-from sparsewalk.models.paper import DepthCNN, Fusion, MapEncoder, UNetRefine
+from sparsewalk.algo.paper_ppo import PaperPPO, SequenceStorage
+from sparsewalk.config import get_preset
+from sparsewalk.models.paper import DepthCNN, Fusion, MapEncoder, PaperPolicy, UNetRefine
 
 
 def timed(module: torch.nn.Module, *inputs: torch.Tensor, repeats: int = 3) -> tuple[float, float]:
@@ -53,6 +57,39 @@ def main() -> None:
     for name, (module, *inputs) in blocks.items():
         f, b = timed(module, *inputs)
         print(f"{name:30s} {f:8.1f} {b:8.1f}")
+    print("one optimiser step on a replayed minibatch, ms, median of 5:")
+    for name, ms in minibatch_steps(B).items():
+        print(f"{name:30s} {ms:8.1f}")
+
+
+def minibatch_steps(batch: int, T: int = 24, repeats: int = 5) -> dict[str, float]:
+    """Median ms of one joint step and of one T-RCr-only step over T steps of batch // T envs (random data,
+    a new camera frame every 5 steps as at 10 Hz)."""
+    cfg = get_preset("proposed")
+    torch.manual_seed(0)
+    pol = PaperPolicy.from_config(cfg)
+    N = max(1, batch // T)
+    st = SequenceStorage(T, N, pol.prop_norm.mean.shape[0], pol.critic_norm.mean.shape[0], (2, 58, 87), 100, 96)
+    g = torch.Generator().manual_seed(0)
+    st.history, st.critic_obs = torch.randn(T, N, st.history.shape[-1]), torch.randn(T, N, st.critic_obs.shape[-1])
+    st.depth = (torch.rand(T, N, 2, 58, 87) - 0.5).half()
+    st.new_frame = torch.zeros(T, N, dtype=torch.bool)
+    st.new_frame[::5] = True
+    st.next_valid = torch.ones(T, N)
+    st.h0 = pol.initial_state(N)
+    ppo = PaperPPO(pol, cfg.ppo, cfg.model)
+    envs = torch.arange(N)
+    out = {}
+    for name, fn in (("joint step (every loss)", lambda: ppo.losses(st, envs, g)),
+                     ("T-RCr-only step", lambda: ppo.reconstruction_losses(st, envs))):
+        ts = []
+        for k in range(repeats + 1):
+            t0 = time.perf_counter()
+            ppo._step(fn()["total"])
+            if k:
+                ts.append(time.perf_counter() - t0)
+        out[name] = statistics.median(ts) * 1e3
+    return out
 
 
 if __name__ == "__main__":

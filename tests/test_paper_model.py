@@ -156,6 +156,54 @@ def test_joint_minibatches_limits_the_full_replays_and_the_rest_is_ppo_on_record
     assert ppo.update(st, g)["ppo/joint_minibatches"] == 4.0 and calls == {"losses": 4, "actor_losses": 0}
 
 
+def test_trcr_epochs_train_the_reconstructor_alone_on_the_replayed_rollout():
+    """model.trcr_epochs = K: after the joint epochs, K more epochs replay T-RCr alone; those steps change only
+    T-RCr's parameters, match the joint replay's reconstruction, and lower the reconstruction loss."""
+    from sparsewalk.algo.paper_ppo import PaperPPO
+
+    pol = make_policy(trcr_epochs=2)
+    T, N = 5, 4
+    dones = torch.zeros(T, N)
+    dones[1, 2] = 1.0  # a reset inside the rollout: the T-RCr replay must zero its memory like the full one
+    st = _storage(T, N, dones)
+    st.next_valid = torch.ones(T, N)
+    g = torch.Generator().manual_seed(3)
+    ppo = PaperPPO(pol, dataclasses.replace(get_preset("proposed").ppo, epochs=1, minibatches=2), pol.cfg)
+    envs = torch.arange(N)
+    with torch.no_grad():
+        full, only = ppo.losses(st, envs, g), ppo.reconstruction_losses(st, envs)
+    torch.testing.assert_close(only["trcr_rough_mse"], full["rough_mse"])
+    torch.testing.assert_close(only["trcr_refined_l1"], full["refined_l1"])
+
+    calls = {"losses": 0, "reconstruction_losses": 0}
+    for name in calls:
+        fn = getattr(ppo, name)
+        setattr(ppo, name, lambda *a, _fn=fn, _n=name: (calls.__setitem__(_n, calls[_n] + 1), _fn(*a))[1])
+    stats = ppo.update(st, g)
+    assert calls == {"losses": 2, "reconstruction_losses": 4}  # 1 epoch x 2 minibatches, then 2 x 2 T-RCr-only
+    assert math.isfinite(stats["loss/trcr_refined_l1"]) and math.isfinite(stats["loss/rough_mse"])
+
+    trcr_ids = {id(p) for p in pol.trcr.parameters()}
+    before = {n: p.detach().clone() for n, p in pol.named_parameters()}
+    with torch.no_grad():
+        first = float(ppo.reconstruction_losses(st, envs)["total"])
+    for _ in range(15):
+        ppo._step(ppo.reconstruction_losses(st, envs)["total"])
+    changed = {n for n, p in pol.named_parameters() if not torch.equal(before[n], p)}
+    assert changed and all(id(dict(pol.named_parameters())[n]) in trcr_ids for n in changed)
+    assert any(n.startswith("trcr.refine") for n in changed) and any(n.startswith("trcr.cnn") for n in changed)
+    with torch.no_grad():
+        assert float(ppo.reconstruction_losses(st, envs)["total"]) < first
+
+
+def test_trcr_epochs_need_a_reconstructor():
+    with pytest.raises(ConfigError, match="trcr_epochs"):
+        cfg = get_preset("hmap_gt")
+        dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, trcr_epochs=1))
+    with pytest.raises(ConfigError, match="trcr_epochs"):
+        ModelConfig(trcr_epochs=-1)
+
+
 def test_cached_depth_features_equal_running_the_cnn_on_every_frame():
     from sparsewalk.algo.paper_ppo import PaperPPO
 
@@ -325,7 +373,16 @@ def test_distillation_from_an_hmap_gt_teacher(tiny_paper, tmp_path):
     tr.train_iteration()
     tr.train_iteration()
     torch.testing.assert_close(st.actions, st.mu)
+    # continuing the distillation from that student keeps its own critic and normaliser, not the teacher's
+    with torch.no_grad():
+        tr.policy.critic[0].weight.add_(1.0)
+    saved = tr.save()
     tr.env.close()
+    more = make_trainer(dataclasses.replace(cfg, train=dataclasses.replace(
+        cfg.train, init_from=str(saved), run_dir=str(tmp_path / "more"))), quiet=True)
+    torch.testing.assert_close(more.policy.critic[0].weight, tr.policy.critic[0].weight)
+    torch.testing.assert_close(more.policy.prop_norm.mean, tr.policy.prop_norm.mean)
+    more.env.close()
 
 
 def test_distillation_refuses_a_teacher_without_ground_truth_maps(tiny_paper, tmp_path):

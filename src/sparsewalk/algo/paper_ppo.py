@@ -119,24 +119,29 @@ class PaperPPO(PPO):
         """Distillation (``--train.teacher``): MSE to the teacher's action means (``st.teacher_mu``) and the
         value loss replace the PPO surrogate and entropy; the learning rate stays fixed."""
 
+    def _depth_features(self, st: SequenceStorage, envs: torch.Tensor) -> torch.Tensor | None:
+        """(T, B, F) depth CNN features of ``envs``, or None without a camera. The CNN runs once per distinct
+        frame pair (frames change at 10 Hz, and at resets); the features are forward-filled along time."""
+        if st.depth is None:
+            return None
+        pol = self.policy
+        cnn = pol.trcr.cnn if pol.trcr is not None else pol.depth_gru.cnn
+        new = st.new_frame[:, envs]
+        new[0] = True
+        idx = new.reshape(-1).nonzero().squeeze(-1)
+        f = cnn(st.depth[:, envs].reshape(-1, *st.depth.shape[2:])[idx].float())
+        T, B = new.shape
+        pos = torch.arange(T * B).view(T, B)
+        last = torch.where(new, pos, torch.zeros_like(pos)).cummax(0).values  # last new frame at or before t
+        rank = torch.full((T * B,), -1, dtype=torch.long)
+        rank[idx] = torch.arange(len(idx))
+        return f[rank[last.reshape(-1)]].view(T, B, -1)
+
     def replay(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
         """Run the policy over all T steps of ``envs``; returns (T, B, ...) outputs."""
         pol = self.policy
         h = {k: v[envs] for k, v in st.h0.items()}
-        feats = None
-        if st.depth is not None:
-            # the CNN runs once per distinct frame pair: frames change at 10 Hz, and at resets
-            cnn = pol.trcr.cnn if pol.trcr is not None else pol.depth_gru.cnn
-            new = st.new_frame[:, envs]
-            new[0] = True
-            idx = new.reshape(-1).nonzero().squeeze(-1)
-            f = cnn(st.depth[:, envs].reshape(-1, *st.depth.shape[2:])[idx].float())
-            T, B = new.shape
-            pos = torch.arange(T * B).view(T, B)
-            last = torch.where(new, pos, torch.zeros_like(pos)).cummax(0).values  # last new frame at or before t
-            rank = torch.full((T * B,), -1, dtype=torch.long)
-            rank[idx] = torch.arange(len(idx))
-            feats = f[rank[last.reshape(-1)]].view(T, B, -1)
+        feats = self._depth_features(st, envs)
         outs = []
         for t in range(st.T):
             out = pol.step(st.history[t, envs], None, h, gt_map=targets_from_critic(st.critic_obs[t, envs])["hb"],
@@ -172,6 +177,32 @@ class PaperPPO(PPO):
                               / (2 * std.square()) - 0.5).sum(-1).mean()
         return L
 
+    def reconstruction_losses(self, st: SequenceStorage, envs: torch.Tensor) -> dict[str, torch.Tensor]:
+        """T-RCr alone replayed over all T steps of ``envs`` (``--model.trcr-epochs``): z^prop comes from the
+        proprioception encoder without gradient, so only the reconstructor learns, from the rough MSE + the
+        refined L1 against H^b. Same start states and episode-end resets as :meth:`replay`."""
+        pol = self.policy
+        trcr = pol.trcr
+        h_prop, h = st.h0["prop"][envs], st.h0["trcr"][envs]
+        feats = self._depth_features(st, envs)
+        rough, refined = [], []
+        for t in range(st.T):
+            keep = (1.0 - st.dones[t, envs])[:, None]
+            with torch.no_grad():
+                z_prop, h_prop = pol.estimator.encode_prop(pol.prop_norm(st.history[t, envs]), h_prop)
+                h_prop = h_prop * keep
+            r, f, h = trcr(None, z_prop, h, feats[t])
+            h = h * keep
+            rough.append(r)
+            refined.append(f)
+        hb = targets_from_critic(st.critic_obs[:, envs])["hb"]
+        L = {"trcr_rough_mse": (torch.stack(rough) - hb).square().mean()}
+        L["total"] = L["trcr_rough_mse"]
+        if trcr.use_refine:
+            L["trcr_refined_l1"] = (torch.stack(refined) - hb).abs().mean()
+            L["total"] = L["total"] + L["trcr_refined_l1"]
+        return L
+
     def actor_losses(self, st: SequenceStorage, envs: torch.Tensor) -> dict[str, torch.Tensor]:
         """PPO alone, on the actor inputs recorded in the rollout: only the actor, critic and std learn."""
         return self._ppo_losses(st, envs, self.policy.actor(st.actor_in[:, envs]))
@@ -203,6 +234,15 @@ class PaperPPO(PPO):
         L["total"] = base + sum(aux) + self.model.kl_weight * L["kl"]
         return L
 
+    def _step(self, total: torch.Tensor) -> None:
+        """One Adam step on ``total`` (gradients averaged across ranks, clipped); parameters without a gradient
+        are left alone."""
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        average_gradients(self.policy)
+        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.max_grad_norm)
+        self.optimizer.step()
+
     def update(self, st: SequenceStorage, gen: torch.Generator) -> dict[str, float]:
         cfg = self.cfg
         sums: dict[str, float] = {}
@@ -217,15 +257,20 @@ class PaperPPO(PPO):
                 L = self.losses(st, envs, gen) if k < joint or self.distill else self.actor_losses(st, envs)
                 if not self.distill:
                     self.adapt_learning_rate(L["approx_kl"])
-                self.optimizer.zero_grad()
-                L["total"].backward()
-                average_gradients(self.policy)
-                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
-                self.optimizer.step()
+                self._step(L["total"])
                 for name, v in L.items():
                     sums[name] = sums.get(name, 0.0) + float(v.detach())
                     counts[name] = counts.get(name, 0) + 1
                 k += 1
+        for _ in range(self.model.trcr_epochs):
+            perm = torch.randperm(st.N, generator=gen)
+            for i in range(cfg.minibatches):
+                L = self.reconstruction_losses(st, perm[i * per: (i + 1) * per])
+                self._step(L["total"])
+                for name, v in L.items():
+                    if name != "total":
+                        sums[name] = sums.get(name, 0.0) + float(v.detach())
+                        counts[name] = counts.get(name, 0) + 1
         out = {("ppo/kl" if n == "approx_kl" else f"loss/{n}"): v / counts[n] for n, v in sums.items()}
         out["ppo/joint_minibatches"] = float(min(joint, k))
         out["ppo/learning_rate"] = self.learning_rate

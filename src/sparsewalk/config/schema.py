@@ -595,12 +595,17 @@ class ModelConfig:
     (the first ones of the first epoch); 0 means all of them, as the paper trains. The other minibatches take a
     PPO step on the actor, the critic and the action std alone, over the actor inputs [o_t, z, v, z^f, z^b]
     recorded in the rollout: about 10x cheaper on CPU, at the price of fewer encoder and reconstruction steps."""
+    trcr_epochs: int = 0
+    """Extra epochs per update that train the terrain reconstructor alone: each minibatch replays only T-RCr
+    over the rollout (z^prop computed without gradient) and takes a step on the rough MSE + refined L1. 0 (the
+    paper) adds none. T-RCr replays cost about a third of a whole-model replay on CPU (docs/model.md)."""
 
     def __post_init__(self) -> None:
         _positive(self, "adasmpl_window", "latent_dim", "unet_channels")
-        _non_negative(self, "kl_weight", "joint_minibatches")
-        _check(isinstance(self.joint_minibatches, int), "ModelConfig.joint_minibatches", self.joint_minibatches,
-               "an integer >= 0 (0: every minibatch)")
+        _non_negative(self, "kl_weight", "joint_minibatches", "trcr_epochs")
+        for name, allowed in (("joint_minibatches", "an integer >= 0 (0: every minibatch)"),
+                              ("trcr_epochs", "an integer >= 0 (0: no reconstruction-only epochs)")):
+            _check(isinstance(getattr(self, name), int), f"ModelConfig.{name}", getattr(self, name), allowed)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -676,6 +681,9 @@ class Config:
                "True only with a terrain ('mixed' or a tile type): the depth camera ray casts the tiles")
         _check(not self.train.teacher or self.model.kind == "paper", "TrainConfig.teacher", self.train.teacher,
                "empty unless --model.kind paper (distillation trains the paper's model from an MLP teacher)")
+        _check(not self.model.trcr_epochs or (self.model.kind == "paper" and self.model.map_source == "reconstruction"),
+               "ModelConfig.trcr_epochs", self.model.trcr_epochs,
+               "0 unless --model.kind paper with --model.map-source reconstruction (it trains the T-RCr)")
         if self.model.kind == "paper":
             e, m = self.env, self.model
             _check(e.privileged_heightmaps, "EnvConfig.privileged_heightmaps", e.privileged_heightmaps,

@@ -328,7 +328,9 @@ class PaperTrainer(Trainer):
         self.seen_version = torch.full((n,), -1, dtype=torch.long)
 
     def _fresh_start(self) -> None:
-        if self.teacher is not None:
+        # a run warm-started with --train.init-from keeps that checkpoint's critic, std and normaliser: they are
+        # the student's own, trained further than the teacher's copies they started from
+        if self.teacher is not None and not self.cfg.train.init_from:
             copy_from_teacher(self.policy, self.teacher)
 
     def _extra_state(self) -> dict:
