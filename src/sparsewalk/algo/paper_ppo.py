@@ -43,6 +43,15 @@ def teacher_input(history: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tens
     return torch.cat([history, critic_obs[..., HB_SLICE.start:]], -1)
 
 
+def map_losses(rough: torch.Tensor, refined: torch.Tensor, hb: torch.Tensor,
+               use_refine: bool) -> dict[str, torch.Tensor]:
+    """T-RCr's supervision: MSE(H^rough, H^b), and L1(H^refined, H^b) when it has a refine decoder."""
+    L = {"rough_mse": (rough - hb).square().mean()}
+    if use_refine:
+        L["refined_l1"] = (refined - hb).abs().mean()
+    return L
+
+
 class AdaSmpl:
     """p_smpl = tanh(CV(R)) over the returns R of the last ``window`` finished episodes (all terrain classes
     together); each env draws per episode whether its policy sees the ground-truth map instead of the
@@ -196,11 +205,9 @@ class PaperPPO(PPO):
             rough.append(r)
             refined.append(f)
         hb = targets_from_critic(st.critic_obs[:, envs])["hb"]
-        L = {"trcr_rough_mse": (torch.stack(rough) - hb).square().mean()}
-        L["total"] = L["trcr_rough_mse"]
-        if trcr.use_refine:
-            L["trcr_refined_l1"] = (torch.stack(refined) - hb).abs().mean()
-            L["total"] = L["total"] + L["trcr_refined_l1"]
+        L = {f"trcr_{k}": v for k, v in map_losses(torch.stack(rough), torch.stack(refined), hb,
+                                                     trcr.use_refine).items()}
+        L["total"] = sum(L.values())
         return L
 
     def actor_losses(self, st: SequenceStorage, envs: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -215,9 +222,7 @@ class PaperPPO(PPO):
         L = self._ppo_losses(st, envs, out["mean"])
         tg = targets_from_critic(sel(st.critic_obs))
         if out["rough"] is not None:
-            L["rough_mse"] = (out["rough"] - tg["hb"]).square().mean()
-            if pol.trcr.use_refine:
-                L["refined_l1"] = (out["refined"] - tg["hb"]).abs().mean()
+            L |= map_losses(out["rough"], out["refined"], tg["hb"], pol.trcr.use_refine)
         L["v_mse"] = (out["v"] - tg["v"]).square().mean()
         L["hb_mse"] = (out["hb"] - tg["hb"]).square().mean()
         L["hf_mse"] = (out["hf"] - sel(st.foot_target)).square().mean()
@@ -249,6 +254,13 @@ class PaperPPO(PPO):
         counts: dict[str, int] = {}
         per = max(1, st.N // cfg.minibatches)
         joint = self.model.joint_minibatches or cfg.epochs * cfg.minibatches
+
+        def log(L: dict[str, torch.Tensor], skip: tuple[str, ...] = ()) -> None:
+            for name, v in L.items():
+                if name not in skip:
+                    sums[name] = sums.get(name, 0.0) + float(v.detach())
+                    counts[name] = counts.get(name, 0) + 1
+
         k = 0
         for _ in range(cfg.epochs):
             perm = torch.randperm(st.N, generator=gen)
@@ -258,19 +270,14 @@ class PaperPPO(PPO):
                 if not self.distill:
                     self.adapt_learning_rate(L["approx_kl"])
                 self._step(L["total"])
-                for name, v in L.items():
-                    sums[name] = sums.get(name, 0.0) + float(v.detach())
-                    counts[name] = counts.get(name, 0) + 1
+                log(L)
                 k += 1
         for _ in range(self.model.trcr_epochs):
             perm = torch.randperm(st.N, generator=gen)
             for i in range(cfg.minibatches):
                 L = self.reconstruction_losses(st, perm[i * per: (i + 1) * per])
                 self._step(L["total"])
-                for name, v in L.items():
-                    if name != "total":
-                        sums[name] = sums.get(name, 0.0) + float(v.detach())
-                        counts[name] = counts.get(name, 0) + 1
+                log(L, skip=("total",))  # loss/total stays the joint step's
         out = {("ppo/kl" if n == "approx_kl" else f"loss/{n}"): v / counts[n] for n, v in sums.items()}
         out["ppo/joint_minibatches"] = float(min(joint, k))
         out["ppo/learning_rate"] = self.learning_rate
