@@ -245,6 +245,22 @@ def test_adasmpl_probability_is_tanh_of_the_coefficient_of_variation():
     assert off.p == 0.0 and not off.use_gt.any()
 
 
+def test_adasmpl_cap_bounds_p_smpl_and_the_ground_truth_share():
+    from sparsewalk.algo.paper_ppo import AdaSmpl
+
+    r = torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0])
+    capped = AdaSmpl(4000, window=8, enabled=True, gen=torch.Generator().manual_seed(0), max_p=0.2)
+    assert capped.p == 0.2  # before the window fills, the cap replaces the paper's 1
+    capped.episodes_ended(torch.arange(8), r)
+    assert math.tanh(r.std().item() / r.mean().item()) > 0.2 and capped.p == 0.2
+    capped.episodes_ended(torch.arange(4000), r.repeat(500))
+    assert capped.use_gt.float().mean().item() == pytest.approx(0.2, abs=0.03)
+    capped.episodes_ended(torch.arange(4000), torch.full((4000,), 5.0))  # CV 0: below the cap, the paper's p
+    assert capped.p == 0.0
+    with pytest.raises(ConfigError, match="adasmpl_max_p.*probability"):
+        dataclasses.replace(get_preset("proposed").model, adasmpl_max_p=1.5)
+
+
 def test_paper_configs_are_checked():
     base = get_preset("proposed")
     with pytest.raises(ConfigError, match="privileged_heightmaps"):

@@ -55,10 +55,11 @@ def map_losses(rough: torch.Tensor, refined: torch.Tensor, hb: torch.Tensor,
 class AdaSmpl:
     """p_smpl = tanh(CV(R)) over the returns R of the last ``window`` finished episodes (all terrain classes
     together); each env draws per episode whether its policy sees the ground-truth map instead of the
-    reconstruction. Until ``window // 4`` episodes have finished, p_smpl is 1."""
+    reconstruction. Until ``window // 4`` episodes have finished, p_smpl is 1. ``max_p`` caps p_smpl (1: no cap,
+    the paper's rule)."""
 
-    def __init__(self, num_envs: int, window: int, enabled: bool, gen: torch.Generator) -> None:
-        self.enabled, self.gen = enabled, gen
+    def __init__(self, num_envs: int, window: int, enabled: bool, gen: torch.Generator, max_p: float = 1.0) -> None:
+        self.enabled, self.gen, self.max_p = enabled, gen, max_p
         self.returns: deque[float] = deque(maxlen=window)
         self.use_gt = torch.ones(num_envs, dtype=torch.bool) if enabled else torch.zeros(num_envs, dtype=torch.bool)
 
@@ -67,11 +68,11 @@ class AdaSmpl:
         if not self.enabled:
             return 0.0
         if len(self.returns) < max(2, self.returns.maxlen // 4):
-            return 1.0
+            return self.max_p
         r = torch.tensor(list(self.returns))
         mean = r.mean().abs().item()
         cv = r.std().item() / mean if mean > 1e-8 else math.inf
-        return math.tanh(cv)
+        return min(math.tanh(cv), self.max_p)
 
     def episodes_ended(self, ids: torch.Tensor, returns: torch.Tensor) -> None:
         if not self.enabled or len(ids) == 0:

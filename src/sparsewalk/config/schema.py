@@ -584,6 +584,10 @@ class ModelConfig:
     """Adaptive sampling of the ground-truth map as the policy's input (False: w/o AdaSmpl)."""
     adasmpl_window: int = 200
     """Episodes of the rolling window whose returns give CV(R) for p_smpl = tanh(CV(R))."""
+    adasmpl_max_p: float = 1.0
+    """Upper bound on p_smpl: p_smpl = min(tanh(CV(R)), adasmpl_max_p). 1 (the default) is the paper's rule; a
+    lower cap is our deviation for distillation, where the curriculum keeps CV(R) high and the student would
+    otherwise act on its own reconstruction in only a small share of episodes (docs/model.md)."""
     latent_dim: int = 16
     """Size of the VAE latent z and of the encodings z^b and z^f (the paper's 16)."""
     unet_channels: int = 4
@@ -603,6 +607,8 @@ class ModelConfig:
     def __post_init__(self) -> None:
         _positive(self, "adasmpl_window", "latent_dim", "unet_channels")
         _non_negative(self, "kl_weight", "joint_minibatches", "trcr_epochs")
+        _check(isinstance(self.adasmpl_max_p, (int, float)) and 0.0 <= self.adasmpl_max_p <= 1.0,
+               "ModelConfig.adasmpl_max_p", self.adasmpl_max_p, "a probability in [0, 1] (1: the paper's p_smpl)")
         for name, allowed in (("joint_minibatches", "an integer >= 0 (0: every minibatch)"),
                               ("trcr_epochs", "an integer >= 0 (0: no reconstruction-only epochs)")):
             _check(isinstance(getattr(self, name), int), f"ModelConfig.{name}", getattr(self, name), allowed)

@@ -323,7 +323,7 @@ class PaperTrainer(Trainer):
         n = env.num_envs
         self.hidden = self.policy.initial_state(n)
         use_ada = cfg.model.adasmpl and cfg.model.map_source == "reconstruction"
-        self.adasmpl = AdaSmpl(n, cfg.model.adasmpl_window, use_ada, self.gen)
+        self.adasmpl = AdaSmpl(n, cfg.model.adasmpl_window, use_ada, self.gen, cfg.model.adasmpl_max_p)
         self.depth_feats: torch.Tensor | None = None
         self.seen_version = torch.full((n,), -1, dtype=torch.long)
 
