@@ -328,6 +328,25 @@ def test_eval_of_a_paper_checkpoint_reports_mae(tiny_paper, capsys):
     row = json.load(open(f"{tiny_paper.train.run_dir}/cr.json"))["results"][0]
     per = [p["mae_cm"] for p in row["per_tile"].values()]
     assert len(per) == 2 and min(per) - 1e-6 <= mae <= max(per) + 1e-6
+    # the signed error on footholds cannot exceed the mean absolute error in size
+    assert abs(row["bias_foothold_cm"]) <= max(per) + 1e-6
+    assert "Reconstruction bias" in open(f"{tiny_paper.train.run_dir}/cr.md").read()
+
+
+def test_map_bias_splits_footholds_from_pits():
+    from sparsewalk.eval.crossing import PIT_DROP_M, map_bias_sums
+
+    hb = torch.zeros(2, 4, 3)
+    hb[0, :2] = -0.5  # robot 0: two pit rows (6 cells), six foothold cells
+    hb[1, 0, 0] = -PIT_DROP_M / 2  # robot 1: a shallow dip is still a foothold
+    recon = hb.clone()
+    recon[0, :2] += 0.2  # pits read 20 cm too high
+    recon[0, 2:] -= 0.05  # footholds 5 cm too low
+    recon[1] += 0.01
+    b = map_bias_sums(recon, hb)
+    assert b["pit_n"].tolist() == [6, 0] and b["foothold_n"].tolist() == [6, 12]
+    torch.testing.assert_close(b["pit_sum"] / b["pit_n"].clamp(min=1), torch.tensor([0.2, 0.0]))
+    torch.testing.assert_close(b["foothold_sum"] / b["foothold_n"], torch.tensor([-0.05, 0.01]))
 
 
 def test_info_prints_every_block(capsys):

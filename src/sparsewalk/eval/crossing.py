@@ -7,7 +7,8 @@ randomly generated tiles) with a fixed forward command and no domain randomisati
 - MEV: touchdowns (a foot's contact switching on) inside an edge mask / all touchdowns, counted until the
   robot succeeds or falls;
 - MAE (policies with a reconstructor): mean |H^refined - H^b| in cm over the steps of robots still crossing,
-  overall and per tile.
+  overall and per tile; next to it, the signed error (bias) on foothold cells and on pit cells
+  (:func:`map_bias_sums`), which tells a map that is blurred toward the middle from one that is shifted.
 """
 
 from __future__ import annotations
@@ -22,6 +23,22 @@ from tqdm import tqdm
 from sparsewalk.algo.paper_ppo import targets_from_critic
 from sparsewalk.config import Config, TerrainConfig
 from sparsewalk.env import LocomotionEnv
+
+
+PIT_DROP_M = 0.15
+"""A ground-truth cell more than this below the highest cell of its map is a pit cell (Appendix B's stones vary
+by 5 cm in height and its pits are 0.3-0.7 m deep)."""
+
+
+def map_bias_sums(recon: torch.Tensor, hb: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Per-robot sums of the signed error ``recon - hb`` and cell counts over foothold cells and pit cells.
+
+    recon, hb: (N, rows, cols) maps [m]. Returns {"foothold_sum", "foothold_n", "pit_sum", "pit_n"}, each (N,)."""
+    err = recon - hb
+    pit = hb < hb.amax((1, 2), keepdim=True) - PIT_DROP_M
+    foot = ~pit
+    return {"foothold_sum": (err * foot).sum((1, 2)), "foothold_n": foot.sum((1, 2)),
+            "pit_sum": (err * pit).sum((1, 2)), "pit_n": pit.sum((1, 2))}
 
 
 def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: int, vx: float,
@@ -60,14 +77,18 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
     touchdowns = torch.zeros(n)
     violations = torch.zeros(n)
     mae_sum, mae_count = torch.zeros(n, dtype=torch.float64), torch.zeros(n, dtype=torch.float64)
+    bias = {k: torch.zeros((), dtype=torch.float64) for k in ("foothold_sum", "foothold_n", "pit_sum", "pit_n")}
     for _ in tqdm(range(env.max_episode_steps), desc=f"eval {terrain} L{level}", unit="step", disable=not progress,
                   leave=False):
         a = act(obs)
         recon = getattr(act, "last_map", None)
         if recon is not None:  # reconstruction error of robots still crossing, at the state the obs shows
-            err = (recon - targets_from_critic(obs["critic"])["hb"]).abs().mean((1, 2))
+            hb = targets_from_critic(obs["critic"])["hb"]
+            err = (recon - hb).abs().mean((1, 2))
             mae_sum += torch.where(live, err, torch.zeros(())).double()
             mae_count += live.double()
+            for k, v in map_bias_sums(recon, hb).items():
+                bias[k] += v[live].double().sum()
         res = env.step(a)
         s = env.state
         ended = res.terminated | res.truncated
@@ -107,6 +128,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td), "episode_s": env.max_episode_steps * env.dt,
         "sparse_length_m": float(length.mean()), "per_tile": per_tile,
         **({"mae_cm": 100.0 * float(mae_sum.sum() / mae_count.sum())} if mae_count.sum() > 0 else {}),
+        **({f"bias_{c}_cm": 100.0 * float(bias[f"{c}_sum"] / bias[f"{c}_n"])
+            for c in ("foothold", "pit") if bias[f"{c}_n"] > 0}),
     }
 
 
@@ -125,6 +148,12 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
                      f"{r.get('heading_gain', 0.0):g} | "
                      f"{r['success_rate']:.3f} | {r['traversal_rate']:.3f} ± {r['traversal_std']:.3f} | "
                      f"{r['mev']:.3f} | {mae} |")
+    biased = [r for r in rows if "bias_foothold_cm" in r]
+    if biased:
+        lines += ["", "**Reconstruction bias** (mean signed error H^refined - H^b of robots still crossing; pit cells: "
+                  f"more than {PIT_DROP_M:g} m below the highest cell of their map): " + "; ".join(
+                      f"{r['terrain']} L{r['level']}: footholds {r['bias_foothold_cm']:+.2f} cm"
+                      + (f", pits {r['bias_pit_cm']:+.2f} cm" if "bias_pit_cm" in r else "") for r in biased) + "."]
     if any(r.get("map_input") == "ground_truth" for r in rows):
         lines += ["", "**Diagnostic run (`--gt-map`):** the estimator was fed the ground-truth H^b instead of the "
                   "reconstruction, so these rates are not the deployable policy's; the MAE is still that of its "
