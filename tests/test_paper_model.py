@@ -452,3 +452,37 @@ def test_gt_map_eval_diagnostic_feeds_the_estimator_the_ground_truth():
     assert not torch.allclose(want["mean"], own["mean"])
     with pytest.raises(ValueError, match="terrain reconstructor"):
         deterministic_actor(ActorCritic(450, 713, 12, (32,), (32,), 1.0, True), gt_map=True)
+
+
+def test_average_command_takes_the_mean_of_the_weights(tiny_paper, tmp_path, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.trainer import make_trainer
+
+    t = make_trainer(tiny_paper, quiet=True)
+    t.save()
+    t.env.close()
+    a = f"{tiny_paper.train.run_dir}/policy.pt"
+    pa = ckpt.load(a)
+    shifted = {**pa, "iteration": pa["iteration"] + 5,
+               "policy": {k: v + 1.0 if torch.is_floating_point(v) else v for k, v in pa["policy"].items()}}
+    b = tmp_path / "b.pt"
+    ckpt.save(b, {k: v for k, v in shifted.items() if k != "format"})
+    out = tmp_path / "avg.pt"
+    assert main(["average", "--checkpoints", a, str(b), "--out", str(out)]) == 0
+    avg = ckpt.load(out)
+    for k, v in pa["policy"].items():
+        if torch.is_floating_point(v):
+            torch.testing.assert_close(avg["policy"][k], v + 0.5, msg=k)
+    assert [x["iteration"] for x in avg["averaged_from"]] == [pa["iteration"], pa["iteration"] + 5]
+    assert main(["eval", "--checkpoint", str(out), "--terrain", "gaps", "--level", "0", "--robots", "2",
+                 "--tiles", "1", "--quiet", "--out", str(tmp_path / "cr")]) == 0
+    other = {**pa, "config": {**pa["config"], "preset": "no_refine"}}
+    c = tmp_path / "c.pt"
+    ckpt.save(c, {k: v for k, v in other.items() if k != "format"})
+    capsys.readouterr()
+    assert main(["average", "--checkpoints", a, str(c), "--out", str(tmp_path / "x.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "'no_refine'" in err and "'proposed'" in err
+    assert main(["average", "--checkpoints", a, "--out", str(tmp_path / "y.pt")]) == 2
+    assert "at least 2" in capsys.readouterr().err

@@ -17,7 +17,7 @@ import tyro
 from sparsewalk.experiments import SUITE as SUITE_NAMES
 from sparsewalk.config import PRESETS, Config, ConfigError, get_preset
 
-USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export,deploy,sim2sim,experiment,report} [OPTIONS]
+USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export,average,deploy,sim2sim,experiment,report} [OPTIONS]
 
 Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
 
@@ -29,6 +29,7 @@ commands:
   terrain write a picture of one tile (top view, edge masks, body heightmap); last line: sparsity=...
   info    a preset's architecture: parameters of every module
   export  write the deployable ONNX graph of a checkpoint, with its metadata
+  average average the policy weights of several checkpoints of one run into one slim checkpoint
   deploy  run an exported policy at 50 Hz on a robot adapter (sim, replay), with the safety checks
   sim2sim score an exported policy on a differently set-up simulation; last line: success_rate=...
   experiment  `experiment ablations`: train and evaluate the paper's ablation suite (resumable)
@@ -154,6 +155,17 @@ class ExportCommand:
     """Path of a checkpoint written by `sparsewalk train`."""
     out: str = "policy.onnx"
     """Output .onnx file."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class AverageCommand:
+    """Average the policy weights of several checkpoints of one run (e.g. slim policy.pt files kept every
+    20 iterations) into one slim checkpoint: eval, export and warm starts take it like any other."""
+
+    checkpoints: tuple[str, ...]
+    """Two or more checkpoints of the same preset and architecture."""
+    out: str = "policy_avg.pt"
+    """Output .pt file (written atomically)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -585,6 +597,19 @@ def _bench_depth(argv: list[str]) -> int:
     return 0
 
 
+def _average(argv: list[str]) -> int:
+    cmd = tyro.cli(AverageCommand, args=argv, prog="sparsewalk average")
+    from sparsewalk.train import checkpoint as ckpt
+
+    if Path(cmd.out).suffix != ".pt":
+        raise ConfigError(f"invalid value --out={cmd.out!r}: allowed a path ending in .pt")
+    payload = ckpt.average_policies(list(cmd.checkpoints))
+    ckpt.save(Path(cmd.out), payload)
+    its = ", ".join(str(a["iteration"]) for a in payload["averaged_from"])
+    print(f"wrote {cmd.out}: the mean of {len(cmd.checkpoints)} policies (iterations {its})")
+    return 0
+
+
 def _export(argv: list[str]) -> int:
     cmd = tyro.cli(ExportCommand, args=argv, prog="sparsewalk export")
     if Path(cmd.out).suffix.lower() != ".onnx":
@@ -833,7 +858,7 @@ def _info(argv: list[str]) -> int:
 
 
 COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "terrain": _terrain, "info": _info,
-            "export": _export, "deploy": _deploy, "sim2sim": _sim2sim, "experiment": _experiment,
+            "export": _export, "average": _average, "deploy": _deploy, "sim2sim": _sim2sim, "experiment": _experiment,
             "report": _report}
 
 

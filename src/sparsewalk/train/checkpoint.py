@@ -111,3 +111,29 @@ def config_diff(a: Config, b: Config, ignore: tuple[str, ...] = ()) -> list[str]
 
     walk(a.to_dict(), b.to_dict(), "")
     return out
+
+
+def average_policies(paths: list[str | Path]) -> dict[str, Any]:
+    """A slim checkpoint whose policy is the element-wise mean of the policies in ``paths`` (checkpoints of one
+    run, e.g. its slim policy.pt kept every few iterations: weight averaging along a trajectory). Float tensors
+    are averaged; the others (counts) and the metadata come from the last checkpoint, and ``averaged_from``
+    lists the inputs. All must share the preset and the tensor shapes."""
+    if len(paths) < 2:
+        raise CheckpointError(f"averaging needs at least 2 checkpoints, got {len(paths)}")
+    payloads = [load(p) for p in paths]
+    first, last = payloads[0], payloads[-1]
+    presets = [p["config"].get("preset") for p in payloads]
+    for path, p, preset in zip(paths, payloads, presets):
+        if preset != presets[0]:
+            raise CheckpointError(f"cannot average {path} (preset {preset!r}) with {paths[0]} (preset {presets[0]!r}): "
+                                  "all checkpoints must come from the same preset")
+        a, b = first["policy"], p["policy"]
+        bad = sorted(set(a) ^ set(b)) or [k for k in a if a[k].shape != b[k].shape]
+        if bad:
+            raise CheckpointError(f"cannot average {path} with {paths[0]}: their policies differ in {bad[:5]} "
+                                  "(allowed: checkpoints of the same architecture)")
+    policy = {k: (sum(p["policy"][k] for p in payloads) / len(payloads) if torch.is_floating_point(v)
+                  else last["policy"][k].clone()) for k, v in last["policy"].items()}
+    return {"config": last["config"], "iteration": last["iteration"], "env_steps": last["env_steps"],
+            "wall_time": last.get("wall_time", 0.0), "policy": policy,
+            "averaged_from": [{"path": str(pa), "iteration": p["iteration"]} for pa, p in zip(paths, payloads)]}
