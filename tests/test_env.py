@@ -168,3 +168,41 @@ def test_randomization_sets_per_env_parameters(tiny_cfg):
     assert m0.geom_friction[0, 0] != m1.geom_friction[0, 0]
     assert m0.actuator_gainprm[0, 0] == pytest.approx(p["kp"][0, 0])
     env.close()
+
+
+def test_actuator_delay_holds_the_previous_targets_for_the_first_physics_steps(tiny_cfg):
+    rc = dataclasses.replace(tiny_cfg.env.randomization, action_delay_s=(0.0, 0.015))
+    cfg = dataclasses.replace(tiny_cfg, env=dataclasses.replace(tiny_cfg.env, randomization=rc))
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    dec = cfg.sim.decimation
+    assert env.action_delay.min() >= 0 and env.action_delay.max() <= round(0.015 / cfg.sim.dt)
+    assert len(set(env.action_delay.tolist())) > 1  # drawn per env
+    previous = 0.4 * torch.ones(8, 12)
+    env.step(previous)
+    st = env.state_dict()
+    new = -0.4 * torch.ones(8, 12)
+
+    def step_with(delay: int, action: torch.Tensor) -> torch.Tensor:
+        env.load_state_dict(st)
+        env.action_delay[:] = delay
+        env.step(action)
+        return env.backend.qpos[:, 7:].clone()
+
+    no_delay, partial, whole = step_with(0, new), step_with(2, new), step_with(dec, new)
+    # a delay of a whole control step applies only the previous targets
+    torch.testing.assert_close(whole, step_with(0, previous), rtol=0, atol=0)
+    assert (partial - no_delay).abs().max() > 1e-4 and (partial - whole).abs().max() > 1e-4
+    env.load_state_dict(st)
+    torch.testing.assert_close(env.action_delay, st["action_delay"])  # resumed exactly
+    env.close()
+
+
+def test_actuator_delay_config_errors(tiny_cfg):
+    from sparsewalk.config import ConfigError, RandomizationConfig
+
+    with pytest.raises(ConfigError, match="action_delay_s"):
+        RandomizationConfig(action_delay_s=(0.02, 0.01))
+    rc = RandomizationConfig(action_delay_s=(0.0, 0.05))
+    with pytest.raises(ConfigError, match="below one control period"):
+        dataclasses.replace(tiny_cfg, env=dataclasses.replace(tiny_cfg.env, randomization=rc))

@@ -22,8 +22,10 @@ STONES_TOL = 0.05
 """rad: box-edge contacts amplify float32 (Warp) vs float64 (C) differences over 50 control steps."""
 
 
-def _rollout(backend: str, template=None, tile=None, spawn=(0.75, 0.0), steps=50) -> torch.Tensor:
-    b = make_backend(SimConfig(backend=backend, warp_device="cpu", nthread=1), N, template)
+def _rollout(backend: str, template=None, tile=None, spawn=(0.75, 0.0), steps=50, delay=0) -> torch.Tensor:
+    """``delay``: physics steps of each control step that still hold the previous targets."""
+    cfg = SimConfig(backend=backend, warp_device="cpu", nthread=1)
+    b = make_backend(cfg, N, template)
     if tile is not None:
         b.set_models(torch.arange(N), [tile] * N)
     q = torch.zeros(N, b.nq)
@@ -32,9 +34,16 @@ def _rollout(backend: str, template=None, tile=None, spawn=(0.75, 0.0), steps=50
     q[:, 3] = 1.0
     q[:, 7:] = torch.tensor(lite3.DEFAULT_POSE)
     b.set_state(torch.arange(N), q, torch.zeros(N, b.nv))
+    previous = lite3.DEFAULT_POSE_TENSOR.expand(N, 12)
     for k in range(steps):
         a = 0.3 * torch.sin(torch.arange(12) * 0.5 + k * 0.2).expand(N, 12)
-        b.step(lite3.DEFAULT_POSE_TENSOR + lite3.ACTION_SCALE * a)
+        targets = lite3.DEFAULT_POSE_TENSOR + lite3.ACTION_SCALE * a
+        if delay:
+            late = (torch.arange(cfg.decimation) < delay)[None, :, None]
+            b.step(torch.where(late, previous[:, None], targets[:, None]))
+        else:
+            b.step(targets)
+        previous = targets
     out = b.qpos.clone().double().cpu()
     b.close()
     return out
@@ -45,6 +54,10 @@ def test_joint_positions_agree_with_the_c_backend_after_50_control_steps():
 
     flat_c, flat_w = _rollout("mujoco"), _rollout("warp")
     assert (flat_c[:, 7:] - flat_w[:, 7:]).abs().max() < FLAT_TOL
+    # per-physics-step targets (an actuator delay of 2 physics steps) agree too, and do differ from none
+    late_c, late_w = _rollout("mujoco", delay=2), _rollout("warp", delay=2)
+    assert (late_c[:, 7:] - late_w[:, 7:]).abs().max() < FLAT_TOL
+    assert (late_c[:, 7:] - flat_c[:, 7:]).abs().max() > 10 * FLAT_TOL
     # stepping stones: start from one tile and swap every env to another, as a reset does
     pool = TerrainPool(("stepping_stones_low",), TerrainConfig(), SimConfig(), 2, 0, levels=(0,))
     spawn = (pool.layouts[1].sparse_start + 0.3, 0.0)

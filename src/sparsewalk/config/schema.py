@@ -375,6 +375,11 @@ class RandomizationConfig:
     """A push sets the base xy velocity to U(-push_vel, push_vel) [m/s]."""
     init_joint_scale: tuple[float, float] = (0.5, 1.5)
     """Initial joint positions are the default pose times U(low, high)."""
+    action_delay_s: tuple[float, float] = (0.0, 0.0)
+    """Actuator delay, drawn per episode from U(low, high) [s] and rounded to physics steps: for that long
+    into each control step the motors still track the previous joint targets. Below one control period.
+    (0, 0), the default, is no delay; the sim-to-sim check (``sparsewalk sim2sim``) applies 10 ms, and
+    (0, 0.015) trains a policy for it (README, sim-to-sim)."""
 
     def __post_init__(self) -> None:
         _range(self, "friction", 0.0, 5.0)
@@ -385,6 +390,7 @@ class RandomizationConfig:
         _range(self, "kp_factor", 0.0, 5.0)
         _range(self, "kd_factor", 0.0, 5.0)
         _range(self, "init_joint_scale", 0.0, 2.0)
+        _range(self, "action_delay_s", 0.0, 1.0)
         _non_negative(self, "push_interval_s", "push_vel")
 
 
@@ -683,6 +689,9 @@ class Config:
                f"a divisor of the {control_hz:g} Hz control rate (e.g. 10 Hz: a frame every 5 control steps)")
         _check(dc.latency_s[1] < 1.0 / dc.rate_hz, "DepthConfig.latency_s", dc.latency_s,
                f"a range below one frame period ({1.0 / dc.rate_hz:g} s)")
+        delay = self.env.randomization.action_delay_s
+        _check(delay[1] < self.sim.control_dt, "RandomizationConfig.action_delay_s", delay,
+               f"a range below one control period ({self.sim.control_dt:g} s)")
         _check(not (dc.enabled and self.env.terrain == "flat"), "EnvConfig.depth.enabled", dc.enabled,
                "True only with a terrain ('mixed' or a tile type): the depth camera ray casts the tiles")
         _check(not self.train.teacher or self.model.kind == "paper", "TrainConfig.teacher", self.train.teacher,

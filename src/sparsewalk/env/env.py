@@ -93,6 +93,8 @@ class LocomotionEnv:
             self.depth = DepthStream(ec.depth, camera, n, self.dt, self.gen)
 
         self.actions = torch.zeros(n, 12)
+        self.action_delay = torch.zeros(n, dtype=torch.long)
+        """Physics steps of each env's actuator delay (``randomization.action_delay_s``)."""
         self.last_actions = torch.zeros(n, 12)
         self.last_last_actions = torch.zeros(n, 12)
         self.last_dof_vel = torch.zeros(n, 12)
@@ -121,6 +123,10 @@ class LocomotionEnv:
         self.last_actions = self.actions
         self.actions = actions.detach().to(torch.float32).clamp(-ec.action_clip, ec.action_clip)
         targets = self.default_pose + lite3.ACTION_SCALE * self.actions
+        if bool(self.action_delay.any()):  # the first `delay` physics steps still track the previous targets
+            previous = self.default_pose + lite3.ACTION_SCALE * self.last_actions
+            late = torch.arange(self.cfg.sim.decimation)[None, :] < self.action_delay[:, None]
+            targets = torch.where(late[..., None], previous[:, None], targets[:, None])
         self.backend.step(targets)
         self.episode_length += 1
 
@@ -286,6 +292,8 @@ class LocomotionEnv:
                 "kd": lite3.KD * uniform(rc.kd_factor, k, 1) * strength,
             }
             self.backend.set_params(ids, params)
+            if rc.action_delay_s[1] > 0:  # drawn only when on: the random stream of other runs is unchanged
+                self.action_delay[ids] = torch.round(uniform(rc.action_delay_s, k) / self.cfg.sim.dt).long()
             joint_scale = uniform(rc.init_joint_scale, k, 12)
             base_vel = uniform((-0.5, 0.5), k, 6)
         else:
@@ -338,6 +346,7 @@ class LocomotionEnv:
             "backend": self.backend.state_dict(),
             "gen": self.gen.get_state(),
             "actions": self.actions.clone(),
+            "action_delay": self.action_delay.clone(),
             "last_actions": self.last_actions.clone(),
             "last_last_actions": self.last_last_actions.clone(),
             "last_dof_vel": self.last_dof_vel.clone(),
@@ -370,6 +379,7 @@ class LocomotionEnv:
         for k in ("actions", "last_actions", "last_last_actions", "last_dof_vel", "commands", "episode_length",
                   "episode_reward", "history"):
             setattr(self, k, st[k].clone())
+        self.action_delay = st.get("action_delay", torch.zeros(self.num_envs, dtype=torch.long)).clone()
         saved = st["episode_sums"]
         self.episode_sums = {k: saved[k].clone() if k in saved else torch.zeros(self.num_envs) for k in self.rewards}
         if self.depth is not None and st.get("depth") is not None:

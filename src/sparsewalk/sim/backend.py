@@ -55,7 +55,8 @@ class PhysicsBackend(Protocol):
         """Overwrite the state of ``env_ids``."""
 
     def step(self, targets: torch.Tensor) -> None:
-        """Hold joint-position targets (N, 12) for one control step."""
+        """Hold joint-position targets (N, 12) for one control step, or give them per physics step
+        (N, decimation, 12): an actuator delay keeps the previous targets for the first few."""
 
     def set_params(self, env_ids: torch.Tensor, params: dict[str, torch.Tensor]) -> None:
         """Set randomised parameters (keys: friction, added_mass, com_offset, kp, kd) of ``env_ids``."""

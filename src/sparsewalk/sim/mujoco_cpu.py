@@ -109,7 +109,8 @@ class MujocoCpuBackend:
         self._qvel_t[ids] = qvel.to(torch.float64).cpu()
 
     def step(self, targets: torch.Tensor) -> None:
-        self._ctrl[:] = targets.detach().cpu().numpy()[:, None, :]
+        t = targets.detach().cpu().numpy()
+        self._ctrl[:] = t if t.ndim == 3 else t[:, None, :]
         self._pool.rollout(
             self.models,
             self._datas,

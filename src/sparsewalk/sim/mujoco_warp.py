@@ -65,7 +65,11 @@ class MujocoWarpBackend:
             self.dw = mjw.put_data(m, data, nworld=num_envs, nconmax=cfg.warp_nconmax, njmax=cfg.warp_njmax)
         t = wp.to_torch
         d, mw = self.dw, self.mw
-        self._qpos, self._qvel, self._ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
+        self._qpos, self._qvel = t(d.qpos), t(d.qvel)
+        # The targets of each physics step of a control step, copied into d.ctrl before that step (inside
+        # the CUDA graph too): an actuator delay holds the previous targets for the first few.
+        self._ctrl_steps_wp = wp.zeros((cfg.decimation, num_envs, m.nu), dtype=d.ctrl.dtype, device=self.device)
+        self._ctrl_steps = t(self._ctrl_steps_wp)
         self._sens = t(d.sensordata)
         self._warm = t(d.qacc_warmstart)
         self._time = t(d.time)
@@ -107,11 +111,13 @@ class MujocoWarpBackend:
         self._refresh()
 
     def _steps(self) -> None:
-        for _ in range(self.cfg.decimation):
+        for i in range(self.cfg.decimation):
+            self.wp.copy(self.dw.ctrl, self._ctrl_steps_wp[i])
             self.mjw.step(self.mw, self.dw)
 
     def step(self, targets: torch.Tensor) -> None:
-        self._ctrl[:] = targets.detach().to(self._ctrl)
+        t = targets.detach().to(self._ctrl_steps)
+        self._ctrl_steps[:] = t.transpose(0, 1) if t.ndim == 3 else t[None]
         wp = self.wp
         with wp.ScopedDevice(self.device):
             if self.device.startswith("cuda") and self.cfg.warp_graph:
