@@ -115,6 +115,12 @@ def test_hmap_gt_graph_takes_the_heightmaps_from_the_adapter(tiny_run_policy, tm
     turned = SimRobot(layout, meta, seed=0)
     turned.data.qpos[3:7] = [np.cos(0.3), 0.0, 0.0, np.sin(0.3)]  # 0.6 rad about z
     assert turned.yaw() == pytest.approx(0.6) and sim.robot.yaw() == pytest.approx(0.0, abs=1e-6)
+    assert turned.fall_reason() == "" and not turned.fallen()  # a yaw is no fall
+    turned.data.qpos[3:7] = [np.cos(0.5), np.sin(0.5), 0.0, 0.0]  # 1 rad of roll
+    assert turned.fall_reason() == "tilt"
+    turned.data.qpos[3:7] = [1.0, 0.0, 0.0, 0.0]
+    turned.data.qpos[2] = -0.2  # in a pit
+    assert turned.fall_reason() == "base low" and turned.fallen()
     turned.close()
     r = runner(path, sim)
     for k in range(10):
@@ -286,6 +292,15 @@ def test_cli_deploy_sim2sim_bench_and_bad_input(paper_onnx, tmp_path, capsys):
     assert main(["sim2sim", "--onnx", paper_onnx, "--terrain", "gaps", "--level", "0", "--episodes", "1"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("success_rate=") and " traversal_rate=" in last
+    # the set-up can be brought back toward training's, one difference at a time
+    assert main(["sim2sim", "--onnx", paper_onnx, "--terrain", "gaps", "--level", "0", "--episodes", "1",
+                 "--dt", "0.005", "--delay-s", "0", "--mass-scale", "1", "1", "--friction", "1", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "'dt': 0.005, 'actuator_delay_s': 0.0, 'mass_scale': (1.0, 1.0), 'friction': (1.0, 1.0)" in out
+    assert main(["sim2sim", "--onnx", paper_onnx, "--dt", "0.003"]) == 2
+    assert "divisor of the 20 ms control period" in capsys.readouterr().err
+    assert main(["sim2sim", "--onnx", paper_onnx, "--friction", "1.2", "0.6"]) == 2
+    assert "0 < low <= high" in capsys.readouterr().err
     assert main(["bench", "deploy", "--onnx", paper_onnx, "--ticks", "20"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("tick_median_ms=") and " tick_p99_ms=" in last

@@ -248,6 +248,16 @@ class Sim2SimCommand:
     checkpoint: str | None = None
     """Also run the training-sim crossing eval of this checkpoint (same terrain, level and number of
     robots) and print both."""
+    dt: float = 0.002
+    """Physics step of the second simulation [s] (training: 0.005)."""
+    delay_s: float = 0.01
+    """Actuator delay [s]: joint targets reach the motors this late."""
+    mass_scale: tuple[float, float] = (0.9, 1.1)
+    """Each link mass is scaled by U(low, high); (1, 1) keeps the nominal masses."""
+    friction: tuple[float, float] = (0.6, 1.2)
+    """Friction coefficient, drawn per episode from U(low, high)."""
+    depth_latency_s: float = 0.04
+    """Delay from depth capture to delivery [s]."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -730,11 +740,23 @@ def _sim2sim(argv: list[str]) -> int:
     cmd = tyro.cli(Sim2SimCommand, args=argv, prog="sparsewalk sim2sim")
     if cmd.episodes <= 0 or not 0 <= cmd.level <= 9:
         raise ConfigError("invalid sim2sim option: --episodes must be >= 1 and --level 0-9")
+    control_dt = 0.02
+    if not (0 < cmd.dt <= control_dt and abs(control_dt / cmd.dt - round(control_dt / cmd.dt)) < 1e-6):
+        raise ConfigError(f"invalid sim2sim option --dt {cmd.dt}: allowed a divisor of the 20 ms control "
+                          "period (e.g. 0.002 or 0.005)")
+    for name, (lo, hi) in (("mass-scale", cmd.mass_scale), ("friction", cmd.friction)):
+        if not 0 < lo <= hi:
+            raise ConfigError(f"invalid sim2sim option --{name} {lo} {hi}: allowed 0 < low <= high")
+    if cmd.delay_s < 0 or cmd.depth_latency_s < 0:
+        raise ConfigError("invalid sim2sim option: --delay-s and --depth-latency-s must be >= 0")
     from sparsewalk.deploy.sim2sim import sim2sim
 
-    r = sim2sim(cmd.onnx, cmd.terrain, cmd.level, episodes=cmd.episodes, seed=cmd.seed, vx=cmd.vx)
-    print(f"sim2sim {r['terrain']} L{r['level']}: {r['episodes']} episodes ({r['setup']}); falls {r['falls']}, "
-          f"safety stops {r['safety_stops']}")
+    r = sim2sim(cmd.onnx, cmd.terrain, cmd.level, episodes=cmd.episodes, seed=cmd.seed, vx=cmd.vx, dt=cmd.dt,
+                delay_s=cmd.delay_s, mass_scale=cmd.mass_scale, friction=cmd.friction,
+                depth_latency_s=cmd.depth_latency_s)
+    why = ", ".join(f"{k} {v}" for k, v in r["falls_by"].items() if v)
+    print(f"sim2sim {r['terrain']} L{r['level']}: {r['episodes']} episodes ({r['setup']}); falls {r['falls']}"
+          f"{f' ({why})' if why else ''}, safety stops {r['safety_stops']}")
     if cmd.checkpoint and r["terrain"] == "flat":
         print("training-sim crossing eval: not available for the flat tile type (use a sparse type)")
     elif cmd.checkpoint:

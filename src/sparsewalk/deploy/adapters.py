@@ -36,6 +36,7 @@ class SimRobot:
         m.geom_friction[:, 0] = rng.uniform(*friction)
         self.model, self.data = m, mujoco.MjData(m)
         self.dt, self.delay = dt, delay_s
+        self.mass_scale, self.friction_range, self.depth_latency = tuple(mass_scale), tuple(friction), depth_latency_s
         d = self.data
         d.qpos[:2] = layout.spawn
         d.qpos[2] = lite3.default_base_height() + 0.01
@@ -67,7 +68,6 @@ class SimRobot:
             self.renderer = RendererDepth(self.depth_cfg)
             self.intr = intrinsics(self.depth_cfg)
             self.depth_period = 1.0 / dm["rate_hz"]
-            self.depth_latency = depth_latency_s
             self.next_capture = 0.0
             self.captured: deque[tuple[float, np.ndarray]] = deque()
             self.latest: DepthFrame | None = None
@@ -148,15 +148,21 @@ class SimRobot:
 
     def fallen(self) -> bool:
         """Torso contact, base below the platform level by 0.1 m, or roll / pitch beyond the training limits."""
+        return bool(self.fall_reason())
+
+    def fall_reason(self) -> str:
+        """Why :meth:`fallen`: 'torso contact', 'base low' or 'tilt', the first that holds; '' when standing."""
         d = self.data
         for k in range(d.ncon):
             c = d.contact[k]
             if self.torso_geom in (c.geom1, c.geom2):
-                return True
+                return "torso contact"
         from sparsewalk.deploy.runner import roll_pitch
 
         roll, pitch = roll_pitch(d.qpos[3:7])
-        return d.qpos[2] < -0.1 or abs(roll) > 0.8 or abs(pitch) > 1.0
+        if d.qpos[2] < -0.1:
+            return "base low"
+        return "tilt" if abs(roll) > 0.8 or abs(pitch) > 1.0 else ""
 
     def yaw(self) -> float:
         """Base yaw in the world frame [rad], in (-pi, pi] (the simulated truth, for steering the command)."""

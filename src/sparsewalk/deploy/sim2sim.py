@@ -15,7 +15,9 @@ from sparsewalk.deploy.runner import PolicyRunner, load_graph
 def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed: int = 0, vx: float = 0.8,
             seconds: float = 20.0, progress: bool = True, **robot_kw) -> dict:
     """Success (the base crosses the sparse part without a fall or a safety stop) and traversal rates over
-    ``episodes`` episodes, each on a freshly generated tile with its own perturbations."""
+    ``episodes`` episodes, each on a freshly generated tile with its own perturbations; ``falls_by`` counts
+    the falls by :meth:`~sparsewalk.deploy.adapters.SimRobot.fall_reason`. ``robot_kw`` (dt, delay_s,
+    mass_scale, friction, depth_latency_s) changes the set-up, to find which difference a policy fails on."""
     from sparsewalk.config import TerrainConfig
     from sparsewalk.terrain.generators import generate, resolve_type
 
@@ -25,11 +27,12 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     kind = resolve_type(terrain)
     rng = np.random.default_rng(seed)
     success, traversal, stops = [], [], []
+    falls_by = {"torso contact": 0, "base low": 0, "tilt": 0}
     for e in tqdm(range(episodes), desc=f"sim2sim {kind} L{level}", unit="ep", disable=not progress, leave=False):
         layout = generate(kind, level, TerrainConfig(), rng)
         robot = SimRobot(layout, meta, seed=seed * 1000 + e, **robot_kw)
         runner = PolicyRunner(onnx, robot, command=(vx, 0.0, 0.0))
-        best, ok, reason = 0.0, False, ""
+        best, ok, reason, why = 0.0, False, "", ""
         for k in range(int(round(seconds / dt))):
             if heading["gain"] > 0:  # steer back toward +x as training did (on a robot: the operator's command)
                 runner.command[2] = np.clip(-heading["gain"] * robot.yaw(), *heading["yaw_range"])
@@ -40,8 +43,9 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
             robot.wait_until((k + 1) * dt)
             x = float(robot.data.qpos[0])
             best = max(best, x - layout.sparse_start)
-            if robot.fallen():
-                reason = "fall"
+            fall = robot.fall_reason()
+            if fall:
+                reason, why = "fall", fall
                 break
             if x >= layout.sparse_end:
                 ok = True
@@ -50,8 +54,11 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
         success.append(ok)
         traversal.append(1.0 if ok else float(np.clip(best / layout.sparse_length, 0.0, 1.0)))
         stops.append(reason)
+        falls_by[why] = falls_by.get(why, 0) + (reason == "fall")
     return {"terrain": kind, "level": level, "episodes": episodes, "vx": vx, "seed": seed,
             "success_rate": float(np.mean(success)), "traversal_rate": float(np.mean(traversal)),
-            "safety_stops": sum(1 for r in stops if r and r != "fall"), "falls": stops.count("fall"),
-            "setup": {"dt": robot.dt, "actuator_delay_s": robot.delay, "depth": "mujoco.Renderer" if
-                      robot.depth_cfg is not None else "none"}}
+            "safety_stops": sum(1 for r in stops if r and r != "fall"), "falls": stops.count("fall"), "falls_by": falls_by,
+            "setup": {"dt": robot.dt, "actuator_delay_s": robot.delay, "mass_scale": robot.mass_scale,
+                      "friction": robot.friction_range, "depth": "mujoco.Renderer" if robot.depth_cfg is not None
+                      else "none", **({"depth_latency_s": robot.depth_latency} if robot.depth_cfg is not None
+                                      else {})}}
