@@ -136,3 +136,25 @@ def test_an_interrupted_run_saves_its_last_iteration(tiny_cfg, tmp_path):
         t.learn()
     t.env.close()
     assert ckpt.load(tmp_path / "checkpoint.pt")["iteration"] == 2
+
+
+def test_keep_policies_keeps_a_slim_copy_at_its_interval(tiny_cfg, tmp_path):
+    from sparsewalk.config import ConfigError, TrainConfig
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.train.trainer import Trainer
+
+    cfg = dataclasses.replace(tiny_cfg, train=dataclasses.replace(tiny_cfg.train, run_dir=str(tmp_path),
+                                                                  max_iterations=4, save_interval=1,
+                                                                  keep_policies=2))
+    t = Trainer(cfg, quiet=True)
+    t.learn()
+    t.env.close()
+    assert sorted(p.name for p in (tmp_path / "policies").iterdir()) == ["policy_2.pt", "policy_4.pt"]
+    early, _, _ = load_policy(tmp_path / "policies" / "policy_2.pt")
+    last, _, _ = load_policy(tmp_path / "policy.pt")
+    final, _, _ = load_policy(tmp_path / "policies" / "policy_4.pt")
+    a, b, c = (dict(m.named_parameters()) for m in (early, last, final))
+    assert all(torch.equal(b[k], c[k]) for k in b)  # the copy of the last save is that policy
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # iteration 2 is an earlier policy
+    with pytest.raises(ConfigError, match="multiple of save_interval"):
+        TrainConfig(save_interval=5, keep_policies=12)

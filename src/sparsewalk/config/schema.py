@@ -632,6 +632,9 @@ class TrainConfig:
     """Directory for checkpoints, the resolved config and TensorBoard logs."""
     save_interval: int = 25
     """Write a checkpoint every this many iterations."""
+    keep_policies: int = 0
+    """Also keep a copy of the slim policy every this many iterations, as ``policies/policy_<iteration>.pt``
+    in the run dir (for ``sparsewalk average`` or a later look); 0 keeps none. A multiple of save_interval."""
     torch_threads: int = 0
     """torch intra-op threads; 0 uses every core."""
     init_from: str = ""
@@ -655,7 +658,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         _positive(self, "max_iterations", "save_interval", "teacher_mix_iterations")
-        _non_negative(self, "torch_threads")
+        _non_negative(self, "torch_threads", "keep_policies")
+        _check(self.keep_policies % self.save_interval == 0, "TrainConfig.keep_policies", self.keep_policies,
+               f"0 or a multiple of save_interval ({self.save_interval}): copies are made when a checkpoint is written")
         mix = self.teacher_mix
         _check(len(mix) == 2 and all(0.0 <= float(m) <= 1.0 for m in mix), "TrainConfig.teacher_mix", mix,
                "two probabilities in [0, 1]: (first, last)")

@@ -157,7 +157,11 @@ class Trainer:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             ckpt.save_json(self.run_dir / "config.json", self.cfg.to_dict())
             ckpt.save(self.run_dir / CHECKPOINT, full)
-            ckpt.save(self.run_dir / POLICY, self._payload(full=False))
+            slim = self._payload(full=False)
+            ckpt.save(self.run_dir / POLICY, slim)
+            keep = self.cfg.train.keep_policies
+            if keep and self.iteration % keep == 0:
+                ckpt.save(self.run_dir / "policies" / f"policy_{self.iteration}.pt", slim)
         return self.run_dir / CHECKPOINT
 
     def _load(self, payload: dict) -> None:
