@@ -740,15 +740,6 @@ def _sim2sim(argv: list[str]) -> int:
     cmd = tyro.cli(Sim2SimCommand, args=argv, prog="sparsewalk sim2sim")
     if cmd.episodes <= 0 or not 0 <= cmd.level <= 9:
         raise ConfigError("invalid sim2sim option: --episodes must be >= 1 and --level 0-9")
-    control_dt = 0.02
-    if not (0 < cmd.dt <= control_dt and abs(control_dt / cmd.dt - round(control_dt / cmd.dt)) < 1e-6):
-        raise ConfigError(f"invalid sim2sim option --dt {cmd.dt}: allowed a divisor of the 20 ms control "
-                          "period (e.g. 0.002 or 0.005)")
-    for name, (lo, hi) in (("mass-scale", cmd.mass_scale), ("friction", cmd.friction)):
-        if not 0 < lo <= hi:
-            raise ConfigError(f"invalid sim2sim option --{name} {lo} {hi}: allowed 0 < low <= high")
-    if cmd.delay_s < 0 or cmd.depth_latency_s < 0:
-        raise ConfigError("invalid sim2sim option: --delay-s and --depth-latency-s must be >= 0")
     from sparsewalk.deploy.sim2sim import sim2sim
 
     r = sim2sim(cmd.onnx, cmd.terrain, cmd.level, episodes=cmd.episodes, seed=cmd.seed, vx=cmd.vx, dt=cmd.dt,

@@ -12,6 +12,22 @@ from sparsewalk.deploy.adapters import SimRobot
 from sparsewalk.deploy.runner import PolicyRunner, load_graph
 
 
+def check_setup(control_dt: float, dt: float = 0.002, delay_s: float = 0.0, mass_scale=(1.0, 1.0),
+                friction=(1.0, 1.0), depth_latency_s: float = 0.0) -> None:
+    """Refuse a second-simulation set-up (:class:`SimRobot` keywords) that cannot run the policy's rate."""
+    from sparsewalk.config import ConfigError
+
+    n = control_dt / dt if dt > 0 else 0.0
+    if not (0 < dt <= control_dt and abs(n - round(n)) < 1e-6):
+        raise ConfigError(f"invalid sim2sim option --dt {dt}: allowed a divisor of the {1000 * control_dt:g} ms "
+                          "control period (e.g. 0.002 or 0.005)")
+    for name, (lo, hi) in (("mass-scale", mass_scale), ("friction", friction)):
+        if not 0 < lo <= hi:
+            raise ConfigError(f"invalid sim2sim option --{name} {lo} {hi}: allowed 0 < low <= high")
+    if delay_s < 0 or depth_latency_s < 0:
+        raise ConfigError("invalid sim2sim option: --delay-s and --depth-latency-s must be >= 0")
+
+
 def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed: int = 0, vx: float = 0.8,
             seconds: float = 20.0, progress: bool = True, **robot_kw) -> dict:
     """Success (the base crosses the sparse part without a fall or a safety stop) and traversal rates over
@@ -24,6 +40,7 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     _, meta = load_graph(onnx)
     heading = meta.get("heading", {"gain": 0.0})  # graphs exported before it was recorded: no steering
     dt = 1.0 / meta["control_hz"]
+    check_setup(dt, **robot_kw)
     kind = resolve_type(terrain)
     rng = np.random.default_rng(seed)
     success, traversal, stops = [], [], []
@@ -54,7 +71,8 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
         success.append(ok)
         traversal.append(1.0 if ok else float(np.clip(best / layout.sparse_length, 0.0, 1.0)))
         stops.append(reason)
-        falls_by[why] = falls_by.get(why, 0) + (reason == "fall")
+        if why:
+            falls_by[why] += 1
     return {"terrain": kind, "level": level, "episodes": episodes, "vx": vx, "seed": seed,
             "success_rate": float(np.mean(success)), "traversal_rate": float(np.mean(traversal)),
             "safety_stops": sum(1 for r in stops if r and r != "fall"), "falls": stops.count("fall"), "falls_by": falls_by,
