@@ -301,6 +301,11 @@ def test_cli_deploy_sim2sim_bench_and_bad_input(paper_onnx, tmp_path, capsys):
     assert "divisor of the 20 ms control period" in capsys.readouterr().err
     assert main(["sim2sim", "--onnx", paper_onnx, "--friction", "1.2", "0.6"]) == 2
     assert "0 < low <= high" in capsys.readouterr().err
+    assert main(["sim2sim", "--onnx", paper_onnx, "--terrain", "gaps", "--level", "0", "--episodes", "1",
+                 "--depth-source", "raycast", "--no-depth-noise"]) == 0
+    assert "'depth': 'training ray caster'," in capsys.readouterr().out
+    assert main(["sim2sim", "--onnx", paper_onnx, "--depth-source", "isaac"]) == 2
+    assert "--depth-source 'isaac': allowed renderer, raycast" in capsys.readouterr().err
     assert main(["bench", "deploy", "--onnx", paper_onnx, "--ticks", "20"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     assert last.startswith("tick_median_ms=") and " tick_p99_ms=" in last
@@ -317,3 +322,36 @@ def test_cli_deploy_sim2sim_bench_and_bad_input(paper_onnx, tmp_path, capsys):
     onnx.save(m, str(tmp_path / "nometa.onnx"))
     assert main(["deploy", "--onnx", str(tmp_path / "nometa.onnx")]) == 2
     assert "lacks the sparsewalk metadata" in capsys.readouterr().err
+
+
+def test_sim_adapter_depth_sources_and_the_recorded_sensor_model(paper_onnx):
+    from sparsewalk.config import DepthConfig, TerrainConfig
+    from sparsewalk.deploy.adapters import SimRobot
+    from sparsewalk.deploy.runner import load_graph
+    from sparsewalk.terrain.generators import generate
+
+    _, meta = load_graph(paper_onnx)
+    noise = meta["depth"]["noise"]
+    assert noise["edge_noise_prob"] == DepthConfig().edge_noise_prob and noise["hole_radius_px"] == [2.0, 6.0]
+    layout = generate("stepping_stones_low", 3, TerrainConfig(), np.random.default_rng(1))
+
+    def frame(**kw):
+        sim = SimRobot(layout, meta, seed=3, **kw)
+        img, flag = sim.latest.depth.copy(), sim.depth_noise
+        sim.close()
+        return img, flag
+
+    clean, flag = frame(depth_noise=False)
+    assert not flag
+    ray, _ = frame(depth_noise=False, depth_source="raycast")
+    far = DepthConfig().far
+    near = np.minimum(clean, far) - np.minimum(ray, far)
+    assert np.mean(np.abs(near) < 0.01) > 0.99  # the renderer and the training ray caster see the same scene
+    noisy, flag = frame()  # default: the sensor model of the metadata
+    assert flag
+    assert np.mean(noisy == 0) > 0.005 and np.mean(np.abs(noisy - clean) > 1e-4) > 0.5
+    np.testing.assert_array_equal(frame()[0], noisy)  # its own seeded stream: deterministic
+    bare = {**meta, "depth": {**meta["depth"], "noise": {}}}  # a policy trained on clean frames
+    assert not SimRobot(layout, bare, seed=0).depth_noise
+    with pytest.raises(ValueError, match="no depth sensor model"):
+        SimRobot(layout, bare, seed=0, depth_noise=True)

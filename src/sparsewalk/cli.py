@@ -231,7 +231,7 @@ class DeployCommand:
 class Sim2SimCommand:
     """Sim-to-sim check: the exported policy through the deployment runner on a MuJoCo simulation set up
     unlike training (2 ms step, perturbed masses and friction, a 10 ms actuator delay, depth from
-    mujoco.Renderer), scored like the crossing eval. Last line: success_rate=<x> traversal_rate=<y>."""
+    mujoco.Renderer through the trained sensor model), scored like the crossing eval. Last line: success_rate=<x> traversal_rate=<y>."""
 
     onnx: str
     """Exported policy (`sparsewalk export`)."""
@@ -258,6 +258,12 @@ class Sim2SimCommand:
     """Friction coefficient, drawn per episode from U(low, high)."""
     depth_latency_s: float = 0.04
     """Delay from depth capture to delivery [s]."""
+    depth_source: str = "renderer"
+    """Depth images from mujoco.Renderer ("renderer") or, to find a renderer gap, the training ray caster
+    ("raycast")."""
+    depth_noise: bool = True
+    """Corrupt the rendered frames with the RealSense-like sensor model the policy trained with (from its
+    metadata: noise, dropouts, holes, flying pixels at edges); --no-depth-noise gives clean renders."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -744,7 +750,8 @@ def _sim2sim(argv: list[str]) -> int:
 
     r = sim2sim(cmd.onnx, cmd.terrain, cmd.level, episodes=cmd.episodes, seed=cmd.seed, vx=cmd.vx, dt=cmd.dt,
                 delay_s=cmd.delay_s, mass_scale=cmd.mass_scale, friction=cmd.friction,
-                depth_latency_s=cmd.depth_latency_s)
+                depth_latency_s=cmd.depth_latency_s, depth_source=cmd.depth_source,
+                depth_noise=cmd.depth_noise)
     why = ", ".join(f"{k} {v}" for k, v in r["falls_by"].items() if v)
     print(f"sim2sim {r['terrain']} L{r['level']}: {r['episodes']} episodes ({r['setup']}); falls {r['falls']}"
           f"{f' ({why})' if why else ''}, safety stops {r['safety_stops']}")

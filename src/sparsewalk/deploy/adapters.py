@@ -4,6 +4,7 @@ deterministic replay of recorded sensor logs. A real robot's adapter implements 
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from pathlib import Path
 
@@ -20,11 +21,18 @@ class SimRobot:
     ``friction``, the joint targets applied ``delay_s`` late, and depth rendered by ``mujoco.Renderer``
     (not the training ray caster) at the policy's rate, delivered ``depth_latency_s`` late. For policies
     that take ground-truth heightmaps (hmap_gt), :meth:`read_heightmaps` plays the part of a MoCap-based
-    map: exact heights of the simulated boxes, not the training sampler's 2 cm raster."""
+    map: exact heights of the simulated boxes, not the training sampler's 2 cm raster.
+
+    ``depth_noise`` adds a RealSense-like sensor model to the frames: training's, from the policy's metadata,
+    with its own random stream (None: when the metadata has one); ``depth_source`` "raycast" renders with the training ray caster instead of
+    ``mujoco.Renderer`` (a diagnostic: it tells a renderer gap from any other)."""
+
+    DEPTH_SOURCES = ("renderer", "raycast")
 
     def __init__(self, layout, meta: dict, seed: int = 0, dt: float = 0.002, delay_s: float = 0.01,
                  mass_scale: tuple[float, float] = (0.9, 1.1), friction: tuple[float, float] = (0.6, 1.2),
-                 depth_latency_s: float = 0.04) -> None:
+                 depth_latency_s: float = 0.04, depth_source: str = "renderer",
+                 depth_noise: bool | None = None) -> None:
         from sparsewalk.config import SimConfig
         from sparsewalk.terrain.world import build_tile_model
 
@@ -65,7 +73,25 @@ class SimRobot:
                                          vfov_deg=dm["vfov_deg"], mount_pos=tuple(dm["mount_pos"]),
                                          mount_pitch_deg=dm["mount_pitch_deg"], near=dm["near"], far=dm["far"],
                                          noise=False)
-            self.renderer = RendererDepth(self.depth_cfg)
+            if depth_noise is None:
+                depth_noise = bool(dm.get("noise"))
+            self.depth_source, self.depth_noise = depth_source, depth_noise
+            if depth_source == "renderer":
+                self.renderer = RendererDepth(self.depth_cfg)
+            else:
+                from sparsewalk.sensors.depth import DepthCamera
+
+                self.raycaster = DepthCamera(self.depth_cfg, [layout], m)
+            if depth_noise:
+                import torch
+
+                noise = dm.get("noise")
+                if not noise:
+                    raise ValueError("the policy's metadata has no depth sensor model (it trained on clean frames, "
+                                     "or was exported before the model was recorded): re-export it, or run without "
+                                     "depth noise")
+                self.noise_cfg = dataclasses.replace(self.depth_cfg, noise=True, **noise)
+                self.noise_gen = torch.Generator().manual_seed(seed)
             self.intr = intrinsics(self.depth_cfg)
             self.depth_period = 1.0 / dm["rate_hz"]
             self.next_capture = 0.0
@@ -139,12 +165,25 @@ class SimRobot:
     def _camera(self) -> None:
         t = self.now()
         if t + 1e-9 >= self.next_capture:
-            self.captured.append((t, self.renderer.render(self.model, self.data.qpos.copy())))
+            self.captured.append((t, self._render()))
             self.next_capture += self.depth_period
         while self.captured and self.captured[0][0] + self.depth_latency <= t + 1e-9:
             stamp, img = self.captured.popleft()
             fx, fy, cx, cy = self.intr
             self.latest = DepthFrame(img, fx, fy, cx, cy, stamp)
+
+    def _render(self) -> np.ndarray:
+        if self.depth_source == "renderer":
+            img = self.renderer.render(self.model, self.data.qpos.copy())
+        else:
+            img = self.raycaster.render(np.zeros(1, np.int64), self.data.qpos[None].copy())[0]
+        if self.depth_noise:
+            import torch
+
+            from sparsewalk.sensors.depth import add_noise
+
+            img = add_noise(torch.from_numpy(img)[None], self.noise_cfg, self.noise_gen)[0].numpy()
+        return img
 
     def fallen(self) -> bool:
         """Torso contact, base below the platform level by 0.1 m, or roll / pitch beyond the training limits."""
@@ -171,7 +210,7 @@ class SimRobot:
         return yaw(self.data.qpos[3:7])
 
     def close(self) -> None:
-        if self.depth_cfg is not None:
+        if self.depth_cfg is not None and self.depth_source == "renderer":
             self.renderer.close()
 
 

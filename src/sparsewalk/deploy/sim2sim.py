@@ -13,7 +13,8 @@ from sparsewalk.deploy.runner import PolicyRunner, load_graph
 
 
 def check_setup(control_dt: float, dt: float = 0.002, delay_s: float = 0.0, mass_scale=(1.0, 1.0),
-                friction=(1.0, 1.0), depth_latency_s: float = 0.0) -> None:
+                friction=(1.0, 1.0), depth_latency_s: float = 0.0, depth_source: str = "renderer",
+                depth_noise: bool | None = None) -> None:
     """Refuse a second-simulation set-up (:class:`SimRobot` keywords) that cannot run the policy's rate."""
     from sparsewalk.config import ConfigError
 
@@ -26,6 +27,9 @@ def check_setup(control_dt: float, dt: float = 0.002, delay_s: float = 0.0, mass
             raise ConfigError(f"invalid sim2sim option --{name} {lo} {hi}: allowed 0 < low <= high")
     if delay_s < 0 or depth_latency_s < 0:
         raise ConfigError("invalid sim2sim option: --delay-s and --depth-latency-s must be >= 0")
+    if depth_source not in SimRobot.DEPTH_SOURCES:
+        raise ConfigError(f"invalid sim2sim option --depth-source {depth_source!r}: allowed "
+                          f"{', '.join(SimRobot.DEPTH_SOURCES)}")
 
 
 def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed: int = 0, vx: float = 0.8,
@@ -33,7 +37,8 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     """Success (the base crosses the sparse part without a fall or a safety stop) and traversal rates over
     ``episodes`` episodes, each on a freshly generated tile with its own perturbations; ``falls_by`` counts
     the falls by :meth:`~sparsewalk.deploy.adapters.SimRobot.fall_reason`. ``robot_kw`` (dt, delay_s,
-    mass_scale, friction, depth_latency_s) changes the set-up, to find which difference a policy fails on."""
+    mass_scale, friction, depth_latency_s, depth_source, depth_noise) changes the set-up, to find which
+    difference a policy fails on."""
     from sparsewalk.config import TerrainConfig
     from sparsewalk.terrain.generators import generate, resolve_type
 
@@ -41,6 +46,12 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     heading = meta.get("heading", {"gain": 0.0})  # graphs exported before it was recorded: no steering
     dt = 1.0 / meta["control_hz"]
     check_setup(dt, **robot_kw)
+    if robot_kw.get("depth_noise") and not meta.get("depth", {}).get("noise"):
+        from sparsewalk.config import ConfigError
+
+        raise ConfigError("invalid sim2sim option --depth-noise: the policy's metadata has no depth sensor model "
+                          "(it trained on clean frames, or was exported before the model was recorded): re-export "
+                          "it, or pass --no-depth-noise")
     kind = resolve_type(terrain)
     rng = np.random.default_rng(seed)
     success, traversal, stops = [], [], []
@@ -76,7 +87,15 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     return {"terrain": kind, "level": level, "episodes": episodes, "vx": vx, "seed": seed,
             "success_rate": float(np.mean(success)), "traversal_rate": float(np.mean(traversal)),
             "safety_stops": sum(1 for r in stops if r and r != "fall"), "falls": stops.count("fall"), "falls_by": falls_by,
-            "setup": {"dt": robot.dt, "actuator_delay_s": robot.delay, "mass_scale": robot.mass_scale,
-                      "friction": robot.friction_range, "depth": "mujoco.Renderer" if robot.depth_cfg is not None
-                      else "none", **({"depth_latency_s": robot.depth_latency} if robot.depth_cfg is not None
-                                      else {})}}
+            "setup": _setup(robot)}
+
+
+def _setup(robot: SimRobot) -> dict:
+    """The second simulation's set-up, as the results and the CLI report it."""
+    setup = {"dt": robot.dt, "actuator_delay_s": robot.delay, "mass_scale": robot.mass_scale,
+             "friction": robot.friction_range, "depth": "none"}
+    if robot.depth_cfg is not None:
+        src = {"renderer": "mujoco.Renderer", "raycast": "training ray caster"}[robot.depth_source]
+        setup |= {"depth": src + (" + sensor noise" if robot.depth_noise else ""),
+                  "depth_latency_s": robot.depth_latency}
+    return setup
