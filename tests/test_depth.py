@@ -117,6 +117,33 @@ def test_noise_models_each_do_what_they_say():
     assert set(edged[changed].unique().tolist()) <= {0.0, 2.0}
 
 
+def test_noise_scale_goes_from_clean_frames_to_heavier_noise_per_episode():
+    step = torch.ones(6, 40, 60)
+    step[:, :, 30:] = 2.0
+    cfg = DepthConfig()
+    clean = add_noise(step, cfg, torch.Generator().manual_seed(0), torch.zeros(6))
+    assert torch.equal(clean, step)  # a factor of 0: no noise of any kind
+    one = add_noise(step, cfg, torch.Generator().manual_seed(0), torch.ones(6))
+    assert torch.equal(one, add_noise(step, cfg, torch.Generator().manual_seed(0)))  # 1 is the model itself
+    twice = add_noise(step, cfg, torch.Generator().manual_seed(0), torch.full((6,), 2.0))
+    assert (twice == 0).sum() > 1.5 * (one == 0).sum()
+    side = (slice(None), slice(None), slice(0, 25))  # away from the step: Gaussian noise alone
+    assert (twice - step)[side][twice[side] > 0].std() == pytest.approx(2 * (one - step)[side][one[side] > 0].std(),
+                                                                       rel=0.1)
+    # drawn per episode only when the range is not (1, 1)
+    n = 100
+    wide = DepthConfig(height=8, width=8, noise_scale=(0.0, 1.5))
+    stream = DepthStream(wide, CountingCamera(), n, control_dt=0.02, gen=torch.Generator().manual_seed(2))
+    stream.reset(torch.arange(n), torch.zeros(n, dtype=torch.long), torch.zeros(n, 19, dtype=torch.float64))
+    f = stream.noise_scale
+    assert 0.0 <= f.min() < 0.2 and 1.3 < f.max() <= 1.5 and torch.equal(stream.state_dict()["noise_scale"], f)
+    fixed = DepthStream(DepthConfig(height=8, width=8), CountingCamera(), n, 0.02, torch.Generator().manual_seed(2))
+    fixed.reset(torch.arange(n), torch.zeros(n, dtype=torch.long), torch.zeros(n, 19, dtype=torch.float64))
+    assert not fixed.scaled and torch.equal(fixed.noise_scale, torch.ones(n))
+    with pytest.raises(ConfigError, match="DepthConfig.noise_scale"):
+        DepthConfig(noise_scale=(1.5, 0.5))
+
+
 class CountingCamera:
     """Stand-in camera: every pixel of an image holds the env's qpos[0] (where the test writes the step / 2)."""
 

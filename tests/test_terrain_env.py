@@ -175,9 +175,10 @@ def test_crossing_eval_starts_every_robot_on_the_start_platform_of_the_papers_ti
     _, cfg, _ = load_policy(tiny_run_policy)
     easy = TerrainConfig(stone_gap_x=(0.02, 0.25), stone_gap_y=(0.01, 0.175))
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain_cfg=easy, curriculum=dataclasses.replace(
-        cfg.env.curriculum, spawn_on_track=1.0)))
+        cfg.env.curriculum, spawn_on_track=1.0), depth=dataclasses.replace(cfg.env.depth, noise_scale=(0.0, 1.5))))
     ecfg = crossing_config(cfg, "stepping_stones_low", 3, robots=8, tiles=2, vx=0.8)
     assert ecfg.env.terrain_cfg == TerrainConfig() and one_tile_config(cfg, "gaps", 3).env.terrain_cfg == TerrainConfig()
+    assert ecfg.env.depth.noise_scale == (1.0, 1.0) and ecfg.env.depth.noise  # the nominal sensor model
     env = LocomotionEnv(ecfg, seed=0)
     env.reset()
     assert not env.on_track.any()

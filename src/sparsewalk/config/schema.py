@@ -447,6 +447,9 @@ class DepthConfig:
     """A pixel lies on a depth discontinuity when a 4-neighbour differs by more than this [m]."""
     edge_noise_prob: float = 0.3
     """Probability that a discontinuity pixel is missing or takes its far neighbour's depth (flying pixels)."""
+    noise_scale: tuple[float, float] = (1.0, 1.0)
+    """Range of a per-episode factor on the sensor model's probabilities, noise std and hole rate: (0, 1.5)
+    trains on everything from clean frames to heavier noise than the model's; (1, 1) keeps the model fixed."""
     pos_jitter: float = 0.01
     """Per-episode uniform jitter of the camera position, each axis [m]."""
     pitch_jitter_deg: float = 1.0
@@ -471,6 +474,7 @@ class DepthConfig:
         _positive(self, "rate_hz", "frames")
         _range(self, "latency_s", 0.0, 1.0)
         _range(self, "hole_radius_px", 0.0, 100.0)
+        _range(self, "noise_scale", 0.0, 10.0)
         _non_negative(self, "noise_std_base", "noise_std_per_m2", "holes_per_frame", "edge_threshold",
                       "pos_jitter", "pitch_jitter_deg")
         for name in ("dropout_prob", "edge_noise_prob"):

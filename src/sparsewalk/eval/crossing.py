@@ -1,7 +1,8 @@
 """The paper's crossing metrics (Sec. III-C) on one tile type and level.
 
 Every robot runs one episode on a tile of the given type and level (robots are spread over ``tiles``
-randomly generated tiles) with a fixed forward command and no domain randomisation:
+randomly generated tiles) with a fixed forward command and no domain randomisation (depth frames keep the
+nominal sensor model):
 - success: the base crosses the whole sparse part (at least 6 m) before a fall;
 - traversal: progress over the sparse part before the fall (or the timeout) / its length, clipped to [0, 1];
 - MEV: touchdowns (a foot's contact switching on) inside an edge mask / all touchdowns, counted until the
@@ -51,6 +52,8 @@ def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: i
     return dataclasses.replace(cfg, env=dataclasses.replace(
         e, num_envs=robots, terrain=terrain, level=level, termination=term, terrain_cfg=TerrainConfig(),
         randomization=dataclasses.replace(e.randomization, enabled=False),
+        # the camera's nominal sensor model, not a per-episode noise intensity
+        depth=dataclasses.replace(e.depth, noise_scale=(1.0, 1.0)),
         commands=dataclasses.replace(e.commands, lin_vel_x=(vx, vx), min_forward=0.0, resample_s=1e9),
         # every robot starts on the start platform, whatever share of on-track starts it trained with
         curriculum=dataclasses.replace(e.curriculum, variants=tiles, level_curriculum=False, spawn_on_track=0.0),

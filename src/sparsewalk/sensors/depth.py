@@ -259,29 +259,33 @@ class RendererDepth:
         self._renderers = {}
 
 
-def add_noise(depth: torch.Tensor, cfg: DepthConfig, gen: torch.Generator) -> torch.Tensor:
+def add_noise(depth: torch.Tensor, cfg: DepthConfig, gen: torch.Generator,
+              scale: torch.Tensor | None = None) -> torch.Tensor:
     """A RealSense-like corruption of metric depth (K, H, W) [m]; 0 marks a missing pixel.
 
     In order: flying pixels and dropouts at depth discontinuities (a pixel whose 4-neighbour differs by more
     than ``edge_threshold``: with ``edge_noise_prob`` it becomes missing or takes its farthest neighbour's
     depth, evenly), Gaussian noise with std ``noise_std_base + noise_std_per_m2 * d^2``, random missing pixels
-    (``dropout_prob``) and a Poisson number of elliptical holes per frame.
+    (``dropout_prob``) and a Poisson number of elliptical holes per frame. ``scale`` (K,) multiplies each
+    frame's probabilities, std and hole rate (``DepthConfig.noise_scale``); None is 1 for all.
     """
     K, H, W = depth.shape
     d = depth.clone()
+    s = torch.ones(()) if scale is None else scale.float().view(K, 1, 1)
     if cfg.edge_noise_prob > 0 and cfg.edge_threshold > 0:
         pad = torch.nn.functional.pad(depth[:, None], (1, 1, 1, 1), mode="replicate")[:, 0]
         nbs = torch.stack([pad[:, :-2, 1:-1], pad[:, 2:, 1:-1], pad[:, 1:-1, :-2], pad[:, 1:-1, 2:]])
         edge = ((nbs - depth).abs() > cfg.edge_threshold).any(0)
-        hit = edge & (torch.rand(d.shape, generator=gen) < cfg.edge_noise_prob)
+        hit = edge & (torch.rand(d.shape, generator=gen) < cfg.edge_noise_prob * s)
         missing = torch.rand(d.shape, generator=gen) < 0.5
         d = torch.where(hit & missing, torch.zeros(()), torch.where(hit, nbs.amax(0), d))
-    std = cfg.noise_std_base + cfg.noise_std_per_m2 * d * d
+    std = (cfg.noise_std_base + cfg.noise_std_per_m2 * d * d) * s
     d = torch.where(d > 0, d + std * torch.randn(d.shape, generator=gen), d)
     if cfg.dropout_prob > 0:
-        d = torch.where(torch.rand(d.shape, generator=gen) < cfg.dropout_prob, torch.zeros(()), d)
+        d = torch.where(torch.rand(d.shape, generator=gen) < cfg.dropout_prob * s, torch.zeros(()), d)
     if cfg.holes_per_frame > 0:
-        counts = torch.poisson(torch.full((K,), cfg.holes_per_frame), generator=gen).clamp(max=8).long()
+        rate = torch.full((K,), cfg.holes_per_frame) * (1.0 if scale is None else scale.float())
+        counts = torch.poisson(rate, generator=gen).clamp(max=8).long()
         M = int(counts.max()) if K else 0
         if M > 0:
             lo, hi = cfg.hole_radius_px
@@ -318,6 +322,9 @@ class DepthStream:
         self.phase = torch.zeros(n, dtype=torch.long)
         self.latency = torch.zeros(n, dtype=torch.long)
         self.jitter = torch.zeros(n, 4)
+        self.noise_scale = torch.ones(n)
+        self.scaled = cfg.noise and tuple(cfg.noise_scale) != (1.0, 1.0)
+        """Per-episode noise factors are drawn (only then: other runs keep their random stream)."""
         self.seconds = 0.0
         """Wall time spent rendering, noising and preprocessing frames (for the benchmarks)."""
         self.version = torch.zeros(n, dtype=torch.long)
@@ -335,7 +342,7 @@ class DepthStream:
         metric = torch.from_numpy(self.camera.render(tiles[ids].numpy(), qpos[ids].numpy(),
                                                      self.jitter[ids].double().numpy()))
         if cfg.noise:
-            metric = add_noise(metric, cfg, self.gen)
+            metric = add_noise(metric, cfg, self.gen, self.noise_scale[ids] if self.scaled else None)
         return preprocess(metric, cfg.near, cfg.far).float()
 
     def reset(self, ids: torch.Tensor, tiles: torch.Tensor, qpos: torch.Tensor) -> None:
@@ -352,6 +359,9 @@ class DepthStream:
             self.jitter[ids] = u * torch.tensor([cfg.pos_jitter] * 3 + [math.radians(cfg.pitch_jitter_deg)])
         else:
             self.jitter[ids] = 0.0
+        if self.scaled:
+            lo, hi = cfg.noise_scale
+            self.noise_scale[ids] = lo + (hi - lo) * torch.rand(k, generator=g)
         self.release[ids] = -1
         self.frames[ids] = self._capture(ids, tiles, qpos)[:, None].expand(-1, cfg.frames, -1, -1)
         self.version[ids] += 1
@@ -374,7 +384,7 @@ class DepthStream:
 
     def state_dict(self) -> dict:
         return {k: getattr(self, k).clone()
-                for k in ("frames", "pending", "release", "phase", "latency", "jitter", "version")}
+                for k in ("frames", "pending", "release", "phase", "latency", "jitter", "noise_scale", "version")}
 
     def load_state_dict(self, st: dict) -> None:
         for k, v in st.items():
