@@ -133,6 +133,9 @@ def test_hmap_gt_graph_takes_the_heightmaps_from_the_adapter(tiny_run_policy, tm
     while not replay.done:
         assert not r2.tick().stopped
     np.testing.assert_array_equal(np.stack(replay.targets), np.stack(sim.log["targets"]))
+    from sparsewalk.cli import main  # sim2sim's default depth noise does not apply to a policy without a camera
+
+    assert main(["sim2sim", "--onnx", str(path), "--terrain", "gaps", "--level", "0", "--episodes", "1"]) == 0
     # stale maps stop the robot
     sim2 = SimRobot(layout, meta, seed=0)
     fresh = sim2.read_heightmaps

@@ -46,7 +46,9 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     heading = meta.get("heading", {"gain": 0.0})  # graphs exported before it was recorded: no steering
     dt = 1.0 / meta["control_hz"]
     check_setup(dt, **robot_kw)
-    if robot_kw.get("depth_noise") and not meta.get("depth", {}).get("noise"):
+    if "depth" not in meta:  # a policy without a camera (blind, hmap_gt): no frames to corrupt
+        robot_kw.pop("depth_noise", None)
+    elif robot_kw.get("depth_noise") and not meta["depth"].get("noise"):
         from sparsewalk.config import ConfigError
 
         raise ConfigError("invalid sim2sim option --depth-noise: the policy's metadata has no depth sensor model "
