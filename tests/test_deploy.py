@@ -305,8 +305,13 @@ def test_cli_deploy_sim2sim_bench_and_bad_input(paper_onnx, tmp_path, capsys):
     assert main(["sim2sim", "--onnx", paper_onnx, "--friction", "1.2", "0.6"]) == 2
     assert "0 < low <= high" in capsys.readouterr().err
     assert main(["sim2sim", "--onnx", paper_onnx, "--terrain", "gaps", "--level", "0", "--episodes", "1",
-                 "--depth-source", "raycast", "--no-depth-noise"]) == 0
+                 "--depth-source", "raycast", "--no-depth-noise", "--out", str(tmp_path / "s2s")]) == 0
     assert "'depth': 'training ray caster'," in capsys.readouterr().out
+    import json
+
+    rep = json.loads((tmp_path / "s2s.json").read_text())
+    assert rep["sim2sim"]["episodes"] == 1 and rep["sim2sim"]["setup"]["depth"] == "training ray caster"
+    assert rep["training_sim"] is None and "| sim-to-sim | 1 |" in (tmp_path / "s2s.md").read_text()
     assert main(["sim2sim", "--onnx", paper_onnx, "--depth-source", "isaac"]) == 2
     assert "--depth-source 'isaac': allowed renderer, raycast" in capsys.readouterr().err
     assert main(["bench", "deploy", "--onnx", paper_onnx, "--ticks", "20"]) == 0

@@ -261,6 +261,8 @@ class Sim2SimCommand:
     depth_source: str = "renderer"
     """Depth images from mujoco.Renderer ("renderer") or, to find a renderer gap, the training ray caster
     ("raycast")."""
+    out: str | None = None
+    """Write OUT.json and OUT.md: the set-up, the rates and falls, and the training-sim eval with --checkpoint."""
     depth_noise: bool = True
     """Corrupt the rendered frames with the RealSense-like sensor model the policy trained with (from its
     metadata: noise, dropouts, holes, flying pixels at edges); --no-depth-noise gives clean renders."""
@@ -746,7 +748,7 @@ def _sim2sim(argv: list[str]) -> int:
     cmd = tyro.cli(Sim2SimCommand, args=argv, prog="sparsewalk sim2sim")
     if cmd.episodes <= 0 or not 0 <= cmd.level <= 9:
         raise ConfigError("invalid sim2sim option: --episodes must be >= 1 and --level 0-9")
-    from sparsewalk.deploy.sim2sim import sim2sim
+    from sparsewalk.deploy.sim2sim import sim2sim, write_sim2sim
 
     r = sim2sim(cmd.onnx, cmd.terrain, cmd.level, episodes=cmd.episodes, seed=cmd.seed, vx=cmd.vx, dt=cmd.dt,
                 delay_s=cmd.delay_s, mass_scale=cmd.mass_scale, friction=cmd.friction,
@@ -755,6 +757,7 @@ def _sim2sim(argv: list[str]) -> int:
     why = ", ".join(f"{k} {v}" for k, v in r["falls_by"].items() if v)
     print(f"sim2sim {r['terrain']} L{r['level']}: {r['episodes']} episodes ({r['setup']}); falls {r['falls']}"
           f"{f' ({why})' if why else ''}, safety stops {r['safety_stops']}")
+    t = None
     if cmd.checkpoint and r["terrain"] == "flat":
         print("training-sim crossing eval: not available for the flat tile type (use a sparse type)")
     elif cmd.checkpoint:
@@ -766,6 +769,10 @@ def _sim2sim(argv: list[str]) -> int:
                               tiles=min(10, cmd.episodes), vx=cmd.vx, seed=cmd.seed + 1)
         print(f"training sim, same checkpoint: success_rate={t['success_rate']:.4f} "
               f"traversal_rate={t['traversal_rate']:.4f} ({cmd.episodes} robots)")
+    if cmd.out:
+        t_row = None if t is None else {k: v for k, v in t.items() if k != "per_tile"}
+        paths = write_sim2sim(r, cmd.out, cmd.onnx, t_row, cmd.checkpoint if t is not None else None)
+        print(f"wrote {paths[0]} and {paths[1]}")
     print(f"success_rate={r['success_rate']:.4f} traversal_rate={r['traversal_rate']:.4f}")
     return 0
 

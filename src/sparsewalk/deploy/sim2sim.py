@@ -101,3 +101,35 @@ def _setup(robot: SimRobot) -> dict:
         setup |= {"depth": src + (" + sensor noise" if robot.depth_noise else ""),
                   "depth_latency_s": robot.depth_latency}
     return setup
+
+
+def sim2sim_markdown(result: dict, onnx: str, training: dict | None = None, checkpoint: str | None = None) -> str:
+    """A short report: the set-up, the sim-to-sim rates, and the training-sim eval beside them if given."""
+    r = result
+    why = ", ".join(f"{k} {v}" for k, v in r["falls_by"].items() if v) or "none"
+    lines = [f"# Sim-to-sim: {onnx}", "",
+             f"{r['episodes']} episodes on {r['terrain']} level {r['level']}, forward command {r['vx']:.2f} m/s, seed "
+             f"{r['seed']}. Second simulation: " + ", ".join(f"{k} {v}" for k, v in r["setup"].items()) + ".", "",
+             "| simulation | episodes / robots | success | traversal | falls (by reason) | safety stops |",
+             "| --- | --- | --- | --- | --- | --- |",
+             f"| sim-to-sim | {r['episodes']} | {r['success_rate']:.3f} | {r['traversal_rate']:.3f} | {r['falls']} "
+             f"({why}) | {r['safety_stops']} |"]
+    if training is not None:
+        lines.append(f"| training sim ({checkpoint}) | {training['robots']} | {training['success_rate']:.3f} | "
+                     f"{training['traversal_rate']:.3f} | {training['fall_rate'] * training['robots']:.0f} | - |")
+        lines += ["", f"Gap in success: {training['success_rate'] - r['success_rate']:+.3f} (training minus sim-to-sim)."]
+    return "\n".join(lines) + "\n"
+
+
+def write_sim2sim(result: dict, out_prefix: str | Path, onnx: str, training: dict | None = None,
+                  checkpoint: str | None = None) -> tuple[Path, Path]:
+    """OUT.json ({"onnx", "sim2sim", "training_sim", "checkpoint"}) and OUT.md."""
+    import json
+
+    out = Path(out_prefix)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    jp, mp = out.with_name(out.name + ".json"), out.with_name(out.name + ".md")
+    jp.write_text(json.dumps({"onnx": str(onnx), "checkpoint": checkpoint, "sim2sim": result,
+                              "training_sim": training}, indent=2, default=list) + "\n")
+    mp.write_text(sim2sim_markdown(result, str(onnx), training, checkpoint))
+    return jp, mp
