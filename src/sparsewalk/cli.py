@@ -231,7 +231,8 @@ class DeployCommand:
 class Sim2SimCommand:
     """Sim-to-sim check: the exported policy through the deployment runner on a MuJoCo simulation set up
     unlike training (2 ms step, perturbed masses and friction, a 10 ms actuator delay, depth from
-    mujoco.Renderer through the trained sensor model), scored like the crossing eval. Last line: success_rate=<x> traversal_rate=<y>."""
+    mujoco.Renderer through the trained sensor model), scored like the crossing eval. Last line:
+    success_rate=<x> traversal_rate=<y>."""
 
     onnx: str
     """Exported policy (`sparsewalk export`)."""
@@ -748,13 +749,13 @@ def _sim2sim(argv: list[str]) -> int:
     cmd = tyro.cli(Sim2SimCommand, args=argv, prog="sparsewalk sim2sim")
     if cmd.episodes <= 0 or not 0 <= cmd.level <= 9:
         raise ConfigError("invalid sim2sim option: --episodes must be >= 1 and --level 0-9")
-    from sparsewalk.deploy.sim2sim import sim2sim, write_sim2sim
+    from sparsewalk.deploy.sim2sim import falls_text, sim2sim, write_sim2sim
 
     r = sim2sim(cmd.onnx, cmd.terrain, cmd.level, episodes=cmd.episodes, seed=cmd.seed, vx=cmd.vx, dt=cmd.dt,
                 delay_s=cmd.delay_s, mass_scale=cmd.mass_scale, friction=cmd.friction,
                 depth_latency_s=cmd.depth_latency_s, depth_source=cmd.depth_source,
                 depth_noise=cmd.depth_noise)
-    why = ", ".join(f"{k} {v}" for k, v in r["falls_by"].items() if v)
+    why = falls_text(r)
     print(f"sim2sim {r['terrain']} L{r['level']}: {r['episodes']} episodes ({r['setup']}); falls {r['falls']}"
           f"{f' ({why})' if why else ''}, safety stops {r['safety_stops']}")
     t = None

@@ -23,9 +23,10 @@ class SimRobot:
     that take ground-truth heightmaps (hmap_gt), :meth:`read_heightmaps` plays the part of a MoCap-based
     map: exact heights of the simulated boxes, not the training sampler's 2 cm raster.
 
-    ``depth_noise`` adds a RealSense-like sensor model to the frames: training's, from the policy's metadata,
-    with its own random stream (None: when the metadata has one); ``depth_source`` "raycast" renders with the training ray caster instead of
-    ``mujoco.Renderer`` (a diagnostic: it tells a renderer gap from any other)."""
+    ``depth_noise`` adds a RealSense-like sensor model to the frames: training's, from the policy's
+    metadata, with its own random stream (None: when the metadata has one). ``depth_source`` "raycast"
+    renders with the training ray caster instead of ``mujoco.Renderer`` (a diagnostic: it tells a renderer
+    gap from any other)."""
 
     DEPTH_SOURCES = ("renderer", "raycast")
 
@@ -44,7 +45,8 @@ class SimRobot:
         m.geom_friction[:, 0] = rng.uniform(*friction)
         self.model, self.data = m, mujoco.MjData(m)
         self.dt, self.delay = dt, delay_s
-        self.mass_scale, self.friction_range, self.depth_latency = tuple(mass_scale), tuple(friction), depth_latency_s
+        self.mass_scale, self.friction_range = tuple(mass_scale), tuple(friction)
+        self.depth_latency = depth_latency_s
         d = self.data
         d.qpos[:2] = layout.spawn
         d.qpos[2] = lite3.default_base_height() + 0.01

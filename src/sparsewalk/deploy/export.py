@@ -65,6 +65,11 @@ class HeightmapMLPGraph(MLPGraph):
         return super().forward(torch.cat([history, body_map.reshape(n, -1), foot_maps.reshape(n, -1)], -1))
 
 
+SENSOR_MODEL_FIELDS = ("noise_std_base", "noise_std_per_m2", "dropout_prob", "holes_per_frame", "hole_radius_px",
+                       "edge_threshold", "edge_noise_prob")
+"""The DepthConfig fields of the sensor model that the metadata records (``depth.noise``)."""
+
+
 def metadata(cfg: Config) -> dict:
     """Everything the runner needs besides the weights (values are JSON-serialisable)."""
     from sparsewalk.env.observations import PROPRIO_DIM, proprio_scales
@@ -98,11 +103,7 @@ def metadata(cfg: Config) -> dict:
             "near": dc.near, "far": dc.far, "mount_pos": list(dc.mount_pos), "mount_pitch_deg": dc.mount_pitch_deg,
             "preprocess": "invalid (0, nan, inf) -> far; clip [near, far]; (d - near) / (far - near) - 0.5",
             # the sensor model training applied ({} when it trained on clean frames): for sim-to-sim checks
-            "noise": {k: (list(v) if isinstance(v, tuple) else v) for k, v in (
-                ("noise_std_base", dc.noise_std_base), ("noise_std_per_m2", dc.noise_std_per_m2),
-                ("dropout_prob", dc.dropout_prob), ("holes_per_frame", dc.holes_per_frame),
-                ("hole_radius_px", dc.hole_radius_px), ("edge_threshold", dc.edge_threshold),
-                ("edge_noise_prob", dc.edge_noise_prob))} if dc.noise else {},
+            "noise": {k: getattr(dc, k) for k in SENSOR_MODEL_FIELDS} if dc.noise else {},
         }
     if cfg.model.kind == "mlp" and e.policy_heightmaps:
         from sparsewalk.sensors import heightmap as hm

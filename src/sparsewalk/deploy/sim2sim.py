@@ -46,9 +46,8 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
     heading = meta.get("heading", {"gain": 0.0})  # graphs exported before it was recorded: no steering
     dt = 1.0 / meta["control_hz"]
     check_setup(dt, **robot_kw)
-    if "depth" not in meta:  # a policy without a camera (blind, hmap_gt): no frames to corrupt
-        robot_kw.pop("depth_noise", None)
-    elif robot_kw.get("depth_noise") and not meta["depth"].get("noise"):
+    # a policy without a camera (blind, hmap_gt) has no frames to corrupt: depth_noise does not apply
+    if robot_kw.get("depth_noise") and "depth" in meta and not meta["depth"].get("noise"):
         from sparsewalk.config import ConfigError
 
         raise ConfigError("invalid sim2sim option --depth-noise: the policy's metadata has no depth sensor model "
@@ -88,8 +87,13 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
             falls_by[why] += 1
     return {"terrain": kind, "level": level, "episodes": episodes, "vx": vx, "seed": seed,
             "success_rate": float(np.mean(success)), "traversal_rate": float(np.mean(traversal)),
-            "safety_stops": sum(1 for r in stops if r and r != "fall"), "falls": stops.count("fall"), "falls_by": falls_by,
-            "setup": _setup(robot)}
+            "safety_stops": sum(1 for r in stops if r and r != "fall"), "falls": stops.count("fall"),
+            "falls_by": falls_by, "setup": _setup(robot)}
+
+
+def falls_text(result: dict) -> str:
+    """The falls of a :func:`sim2sim` result by reason, e.g. 'torso contact 4, tilt 1' ('' without falls)."""
+    return ", ".join(f"{k} {v}" for k, v in result["falls_by"].items() if v)
 
 
 def _setup(robot: SimRobot) -> dict:
@@ -106,7 +110,7 @@ def _setup(robot: SimRobot) -> dict:
 def sim2sim_markdown(result: dict, onnx: str, training: dict | None = None, checkpoint: str | None = None) -> str:
     """A short report: the set-up, the sim-to-sim rates, and the training-sim eval beside them if given."""
     r = result
-    why = ", ".join(f"{k} {v}" for k, v in r["falls_by"].items() if v) or "none"
+    why = falls_text(r) or "none"
     lines = [f"# Sim-to-sim: {onnx}", "",
              f"{r['episodes']} episodes on {r['terrain']} level {r['level']}, forward command {r['vx']:.2f} m/s, seed "
              f"{r['seed']}. Second simulation: " + ", ".join(f"{k} {v}" for k, v in r["setup"].items()) + ".", "",
@@ -117,7 +121,8 @@ def sim2sim_markdown(result: dict, onnx: str, training: dict | None = None, chec
     if training is not None:
         lines.append(f"| training sim ({checkpoint}) | {training['robots']} | {training['success_rate']:.3f} | "
                      f"{training['traversal_rate']:.3f} | {training['fall_rate'] * training['robots']:.0f} | - |")
-        lines += ["", f"Gap in success: {training['success_rate'] - r['success_rate']:+.3f} (training minus sim-to-sim)."]
+        gap = training["success_rate"] - r["success_rate"]
+        lines += ["", f"Gap in success: {gap:+.3f} (training minus sim-to-sim)."]
     return "\n".join(lines) + "\n"
 
 

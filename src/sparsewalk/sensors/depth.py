@@ -284,8 +284,7 @@ def add_noise(depth: torch.Tensor, cfg: DepthConfig, gen: torch.Generator,
     if cfg.dropout_prob > 0:
         d = torch.where(torch.rand(d.shape, generator=gen) < cfg.dropout_prob * s, torch.zeros(()), d)
     if cfg.holes_per_frame > 0:
-        rate = torch.full((K,), cfg.holes_per_frame) * (1.0 if scale is None else scale.float())
-        counts = torch.poisson(rate, generator=gen).clamp(max=8).long()
+        counts = torch.poisson(torch.full((K,), cfg.holes_per_frame) * s.reshape(-1), generator=gen).clamp(max=8).long()
         M = int(counts.max()) if K else 0
         if M > 0:
             lo, hi = cfg.hole_radius_px
