@@ -116,3 +116,111 @@ def test_missing_extra_and_missing_gpu_are_clear(monkeypatch):
         backend_mod.pick_device(SimConfig(backend="warp", warp_device="cuda"), NoGpu)
     with pytest.raises(ConfigError, match="refuses Warp's CPU device"):
         backend_mod.pick_device(SimConfig(backend="warp", warp_cpu_fallback=False), NoGpu)
+
+
+# -- the device path (--train.device, --env.depth.caster warp), exercised on Warp's CPU device ---------------
+def test_warp_ray_caster_matches_the_numba_one_on_every_terrain():
+    import numpy as np
+
+    from sparsewalk.config import TERRAIN_TYPES, DepthConfig
+    from sparsewalk.sensors.depth import DepthCamera, sample_poses
+    from sparsewalk.terrain.world import TerrainPool
+
+    clean = DepthConfig(noise=False)
+    pool = TerrainPool(tuple(TERRAIN_TYPES), TerrainConfig(), SimConfig(), 1, seed=0, levels=(2, 7))
+    cam = DepthCamera(clean, pool.layouts, pool.models[0])
+    rng = np.random.default_rng(0)
+    tiles = rng.integers(0, len(pool.layouts), 48)
+    joints = (np.asarray(lite3.JOINT_LOWER), np.asarray(lite3.JOINT_UPPER))  # legs swing into view
+    qpos = sample_poses(pool.layouts, tiles, rng, pool.models[0].nq, joints)
+    jitter = torch.from_numpy(rng.uniform(-0.01, 0.01, (48, 4)))
+    ref = cam.render(tiles, qpos, jitter.numpy())
+    mine = cam.render_torch(torch.from_numpy(tiles), torch.from_numpy(qpos), jitter).numpy()
+    assert mine.shape == ref.shape == (48, clean.height, clean.width)
+    clip = (clean.near, clean.far)
+    diff = np.abs(np.clip(mine, *clip) - np.clip(ref, *clip))
+    assert (diff <= 1e-3).mean() >= 0.999, f"{(diff <= 1e-3).mean():.5f} of pixels within 1 mm"
+    assert (ref < clean.far).mean() > 0.3  # the images are not empty
+
+
+def _device_path_cfg(caster: str):
+    from sparsewalk.config import get_preset
+
+    cfg = get_preset("proposed")
+    e = cfg.env
+    return dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, backend="warp", warp_device="cpu", nthread=1),
+        env=dataclasses.replace(e, num_envs=6, terrain="stepping_stones",
+                                depth=dataclasses.replace(e.depth, caster=caster),
+                                curriculum=dataclasses.replace(e.curriculum, variants=1, max_init_level=1)),
+        ppo=dataclasses.replace(cfg.ppo, num_steps=6, minibatches=2, epochs=1, actor_hidden=(32,),
+                                critic_hidden=(32,)),
+        model=dataclasses.replace(cfg.model, adasmpl_window=4),
+        train=dataclasses.replace(cfg.train, max_iterations=2, save_interval=1))
+
+
+def test_the_env_sees_the_same_frames_through_the_warp_caster_and_the_backends_kinematics():
+    from sparsewalk.env import LocomotionEnv
+
+    runs = {}
+    for caster in ("numba", "warp"):
+        env = LocomotionEnv(_device_path_cfg(caster), seed=3)
+        assert env.depth.caster == caster
+        if caster == "warp":
+            assert env.depth.geom_poses is not None  # robot poses from Warp's kinematics, not the host's
+        frames = [env.reset()["depth"]]
+        g = torch.Generator().manual_seed(0)
+        for _ in range(12):
+            res = env.step(0.3 * torch.randn(6, 12, generator=g))
+            frames.append(res.obs["depth"])
+        runs[caster] = (torch.stack(frames), res.obs["policy"])
+        env.close()
+    (fa, pa), (fb, pb) = runs["numba"], runs["warp"]
+    # the same noise draws on frames that differ only by float32 rounding (1 mm is 3.4e-4 after preprocessing)
+    assert ((fa - fb).abs() < 3.4e-4).float().mean() >= 0.999
+    torch.testing.assert_close(pa, pb)
+
+
+def test_paper_training_runs_and_resumes_exactly_on_the_device_path(tmp_path):
+    from sparsewalk.train.trainer import make_trainer
+
+    base = _device_path_cfg("warp")
+    cfg = dataclasses.replace(base, train=dataclasses.replace(base.train, run_dir=str(tmp_path)))
+    a = make_trainer(cfg, quiet=True)
+    assert a.device.type == "cpu" and a.env.depth.caster == "warp"
+    a.train_iteration()
+    a.save()
+    a.train_iteration()
+    straight = {k: v.clone() for k, v in a.policy.state_dict().items()}
+    a.env.close()
+    b = make_trainer(cfg, resume=True, quiet=True)
+    b.train_iteration()
+    for k, v in b.policy.state_dict().items():
+        torch.testing.assert_close(v, straight[k], rtol=0, atol=0, msg=k)
+    b.env.close()
+
+
+def test_device_choices_are_clear():
+    from sparsewalk.env.env import resolve_device
+
+    assert resolve_device("auto", "cpu") == torch.device("cpu")
+    assert resolve_device("auto", "cuda:1") == torch.device("cuda:1")
+    assert resolve_device("cpu", "cuda:0") == torch.device("cpu")  # host copies of the GPU state
+    with pytest.raises(ConfigError, match="--train.device cuda needs the physics on CUDA.*allowed 'auto' or 'cpu'"):
+        resolve_device("cuda", "cpu")
+    with pytest.raises(ConfigError, match="unknown --train.device 'tpu'"):
+        resolve_device("tpu", "cpu")
+
+
+def test_a_torchrun_rank_takes_its_own_gpu(monkeypatch):
+    from sparsewalk.sim import mujoco_warp as backend_mod
+
+    class FourGpus:
+        @staticmethod
+        def get_cuda_device_count():
+            return 4
+
+    monkeypatch.setenv("LOCAL_RANK", "2")
+    assert backend_mod.pick_device(SimConfig(backend="warp"), FourGpus) == "cuda:2"
+    monkeypatch.delenv("LOCAL_RANK")
+    assert backend_mod.pick_device(SimConfig(backend="warp"), FourGpus) == "cuda:0"

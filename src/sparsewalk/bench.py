@@ -30,8 +30,9 @@ def bench_env(cfg: Config, steps: int = 100, repeats: int = 5, seed: int = 0,
         envs["flat"] = LocomotionEnv(flat_cfg, seed=seed)
     n = cfg.env.num_envs
     gen = torch.Generator().manual_seed(seed)
-    actions = [0.5 * torch.randn(n, 12, generator=gen) for _ in range(steps)]
-    targets = [lite3.DEFAULT_POSE_TENSOR + lite3.ACTION_SCALE * a for a in actions]
+    device = envs["env"].device  # the GPU with MuJoCo Warp on CUDA (--train.device auto)
+    actions = [0.5 * torch.randn(n, 12, generator=gen).to(device) for _ in range(steps)]
+    targets = [lite3.DEFAULT_POSE_TENSOR.to(device) + lite3.ACTION_SCALE * a for a in actions]
     for e in envs.values():
         e.reset()
         for a in actions[:10]:  # warm-up
@@ -99,6 +100,21 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
         t = time.perf_counter()
         bare.render(tiles, qpos)
         no_legs.append((time.perf_counter() - t) * 1e3 / num_envs)
+    warp = {}
+    try:  # the Warp kernel of the same caster, on the GPU when there is one (else Warp's CPU device)
+        import warp  # noqa: F401
+
+        dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        tt, qt = torch.from_numpy(tiles).to(dev), torch.from_numpy(qpos).to(dev)
+        cam.render_torch(tt[:4], qt[:4])  # compile / load the kernel
+        runs = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            cam.render_torch(tt, qt)
+            runs.append((time.perf_counter() - t) * 1e3 / num_envs)
+        warp = {"warp_ms_per_image": statistics.median(runs), "warp_device": str(dev)}
+    except ImportError:
+        pass
     oracle = RendererDepth(dc)
     k = min(check, num_envs)
     mine = np.clip(cam.render(tiles[:k], qpos[:k]), dc.near, dc.far)
@@ -112,7 +128,7 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
     return {"ms_per_image": ms, "ms_per_image_no_robot": statistics.median(no_legs), "runs": legs,
             "runs_no_robot": no_legs, "frame_period_steps": period, "ms_per_env_step": ms / period,
             "ms_per_control_step": ms * num_envs / period, "agree_1cm": float((np.abs(mine - ref) <= 0.01).mean()),
-            "checked_images": k, "pixels": dc.height * dc.width, "renderer_ms_per_image": renderer_ms}
+            "checked_images": k, "pixels": dc.height * dc.width, "renderer_ms_per_image": renderer_ms, **warp}
 
 
 def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:

@@ -612,6 +612,9 @@ def _bench_depth(argv: list[str]) -> int:
           f"of {cmd.num_envs} envs")
     print(f"agreement with mujoco.Renderer: {r['checked_images']} images, {r['pixels']} px each; the renderer "
           f"({os.environ.get('MUJOCO_GL')}) takes {r['renderer_ms_per_image']:.3f} ms per image, one at a time")
+    if "warp_ms_per_image" in r:
+        print(f"the Warp kernel (--env.depth.caster warp) on {r['warp_device']}: {r['warp_ms_per_image']:.3f} ms per "
+              "image")
     print(f"ms_per_image={r['ms_per_image']:.3f} agree_1cm={r['agree_1cm']:.4f}")
     return 0
 

@@ -454,6 +454,10 @@ class DepthConfig:
     """Per-episode uniform jitter of the camera position, each axis [m]."""
     pitch_jitter_deg: float = 1.0
     """Per-episode uniform jitter of the camera pitch [deg]."""
+    caster: Literal["auto", "numba", "warp"] = "auto"
+    """Ray caster of the frames: 'numba' on the host's cores, 'warp' the same algorithm as a Warp kernel on the
+    env's device (needs the ``gpu`` extra; on the CPU it runs on Warp's CPU device); 'auto' is 'warp' when the
+    env runs on CUDA (``--train.device``), else 'numba'."""
 
     def __post_init__(self) -> None:
         _check(isinstance(self.height, int) and 8 <= self.height <= 480, "DepthConfig.height", self.height,
@@ -641,6 +645,10 @@ class TrainConfig:
     in the run dir (for ``sparsewalk average`` or a later look); 0 keeps none. A multiple of save_interval."""
     torch_threads: int = 0
     """torch intra-op threads; 0 uses every core."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where the env's torch logic, heightmaps, depth frames, networks and rollouts live: 'auto' is the
+    physics backend's device (CUDA for ``--sim.backend warp`` on a GPU, else the CPU); 'cpu' keeps them on the
+    host (Warp on a GPU then copies the state to the host after every step); 'cuda' requires Warp on CUDA."""
     init_from: str = ""
     """Warm start a new run from this checkpoint's policy: equal-shaped tensors are copied, and inputs this
     run adds after the checkpoint's (heightmaps after the proprioception) start from zero weights. From a

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -34,15 +36,86 @@ class StepResult:
     """Per ended env: 'reward' sum, 'length' in steps, and 'rew_<term>' sums; empty tensors if none ended."""
 
 
+def resolve_device(want: str, physics_device: str) -> torch.device:
+    """The env's torch device for ``--train.device`` ``want`` and the physics backend's device."""
+    on_gpu = str(physics_device).startswith("cuda")
+    if want == "cuda" and not on_gpu:
+        raise ConfigError(f"--train.device cuda needs the physics on CUDA (--sim.backend warp on a GPU), but it "
+                          f"runs on {physics_device!r}: allowed 'auto' or 'cpu'")
+    if want not in ("auto", "cpu", "cuda"):
+        raise ConfigError(f"unknown --train.device {want!r}: allowed 'auto', 'cpu', 'cuda'")
+    return torch.device(physics_device) if on_gpu and want != "cpu" else torch.device("cpu")
+
+
+def device_scope(device: torch.device):
+    """``device`` as torch's default device for the tensors made inside (a no-op context on the CPU)."""
+    return contextlib.nullcontext() if device.type == "cpu" else device
+
+
+def on_device(method):
+    """Run an env (or trainer) method with ``self.device`` as torch's default device, so that the tensors it
+    makes live where its state does; a no-op on the CPU."""
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        if self.device.type == "cpu":
+            return method(self, *args, **kwargs)
+        with self.device:
+            return method(self, *args, **kwargs)
+    return wrapper
+
+
+def to_device(tree, device: torch.device):
+    """Every tensor of a nested dict/list (a saved state) moved to ``device``."""
+    if isinstance(tree, torch.Tensor):
+        return tree.to(device)
+    if isinstance(tree, dict):
+        return {k: to_device(v, device) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return type(tree)(to_device(v, device) for v in tree)
+    return tree
+
+
 class LocomotionEnv:
-    """Lite3 velocity tracking with the paper's observations, rewards, commands and randomisation."""
+    """Lite3 velocity tracking with the paper's observations, rewards, commands and randomisation.
+
+    Every tensor lives on ``device`` (``--train.device``): the CPU, or the GPU that MuJoCo Warp steps on, whose
+    state the env then reads in place."""
 
     def __init__(self, cfg: Config, seed: int = 0) -> None:
         self.cfg = cfg
         ec = cfg.env
         self.num_envs = n = ec.num_envs
         self.dt = cfg.sim.control_dt
-        self.gen = torch.Generator().manual_seed(seed)
+        self.device = torch.device("cpu")
+        # Terrain: a pool of tile models (built on the host), then the physics, which decides the device.
+        self.pool = None
+        self.need_heightmaps = ec.policy_heightmaps or ec.privileged_heightmaps
+        if ec.terrain != "flat":
+            from sparsewalk.config import TERRAIN_TYPES
+            from sparsewalk.terrain.generators import resolve_type
+            from sparsewalk.terrain.world import TerrainPool
+
+            mode = ec.terrain if ec.terrain == "mixed" else resolve_type(ec.terrain)
+            types = TERRAIN_TYPES if mode == "mixed" else (mode,)
+            levels = (ec.level,) if ec.level >= 0 else tuple(range(10))
+            self.pool = TerrainPool(types, ec.terrain_cfg, cfg.sim, ec.curriculum.variants, seed, levels)
+        elif self.need_heightmaps:
+            raise ConfigError("heightmaps need a terrain: --env.terrain flat has none; allowed 'mixed' or a "
+                              "tile type, or turn off --env.policy-heightmaps/--env.privileged-heightmaps")
+        self.backend = make_backend(cfg.sim, n, self.pool.models[0] if self.pool is not None else None)
+        self.device = resolve_device(cfg.train.device, getattr(self.backend, "device", "cpu"))
+        if self.device.type != "cpu":
+            self.backend.share_state()
+            if self.pool is not None:
+                self.pool.to(self.device)
+            with self.device:
+                self._setup(seed)
+        else:
+            self._setup(seed)
+
+    def _setup(self, seed: int) -> None:
+        cfg, ec, n = self.cfg, self.cfg.env, self.num_envs
+        self.gen = torch.Generator(self.device).manual_seed(seed)
         self.max_episode_steps = int(round(ec.termination.episode_s / self.dt))
         self.resample_steps = max(1, int(round(ec.commands.resample_s / self.dt)))
         rc = ec.randomization
@@ -58,39 +131,34 @@ class LocomotionEnv:
         self.history_len = ec.obs.history
         self.policy_obs_dim, self.critic_obs_dim = obs_mod.obs_dims(ec)
         self.num_actions = 12
-        self.need_heightmaps = ec.policy_heightmaps or ec.privileged_heightmaps
 
-        # Terrain: a pool of tile models and the curricula, or a plain floor.
-        self.pool = self.curriculum = self.sampler = None
+        # The curricula and height lookups of the terrain pool, or a plain floor.
+        self.curriculum = self.sampler = None
         self.tile = torch.zeros(n, dtype=torch.long)
         self.spawn_xy = torch.zeros(n, 2)
         self.on_track = torch.zeros(n, dtype=torch.bool)
         """Envs whose episode started on a foothold of the sparse part (``curriculum.spawn_on_track``)."""
-        if ec.terrain != "flat":
+        if self.pool is not None:
             from sparsewalk.sensors.heightmap import HeightSampler
             from sparsewalk.terrain.curriculum import TerrainCurriculum
             from sparsewalk.terrain.generators import resolve_type
-            from sparsewalk.terrain.world import TerrainPool
-            from sparsewalk.config import TERRAIN_TYPES
 
             mode = ec.terrain if ec.terrain == "mixed" else resolve_type(ec.terrain)
-            types = TERRAIN_TYPES if mode == "mixed" else (mode,)
-            levels = (ec.level,) if ec.level >= 0 else tuple(range(10))
-            self.pool = TerrainPool(types, ec.terrain_cfg, cfg.sim, ec.curriculum.variants, seed, levels)
             self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, mode, ec.level, self.gen)
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
                                          ec.terrain_cfg.tile_width)
-        elif self.need_heightmaps:
-            raise ConfigError("heightmaps need a terrain: --env.terrain flat has none; allowed 'mixed' or a "
-                              "tile type, or turn off --env.policy-heightmaps/--env.privileged-heightmaps")
         self.heightmaps: torch.Tensor | None = None
-        self.backend = make_backend(cfg.sim, n, self.pool.models[0] if self.pool is not None else None)
         self.depth = None
         if ec.depth.enabled:
             from sparsewalk.sensors.depth import DepthCamera, DepthStream
 
+            caster = self.depth_caster()
             camera = DepthCamera(ec.depth, self.pool.layouts, self.pool.models[0])
-            self.depth = DepthStream(ec.depth, camera, n, self.dt, self.gen)
+            poses = None
+            if caster == "warp" and hasattr(self.backend, "geom_poses") and not self.backend.host_state:
+                def poses(ids, b=self.backend, g=camera.geom_ids):
+                    return b.geom_poses(ids, g)
+            self.depth = DepthStream(ec.depth, camera, n, self.dt, self.gen, caster, poses)
 
         self.actions = torch.zeros(n, 12)
         self.action_delay = torch.zeros(n, dtype=torch.long)
@@ -105,7 +173,22 @@ class LocomotionEnv:
         self.history = torch.zeros(n, self.history_len, obs_mod.PROPRIO_DIM)
         self.state: RobotState | None = None
 
+    def depth_caster(self) -> str:
+        """The ray caster of the frames (``--env.depth.caster``) resolved for this env's device."""
+        caster = self.cfg.env.depth.caster
+        if caster == "auto":
+            caster = "warp" if self.device.type == "cuda" else "numba"
+        if caster == "numba" and self.device.type != "cpu":
+            raise ConfigError(f"--env.depth.caster numba casts on the host, but the env runs on {self.device}: "
+                              "allowed 'warp' or 'auto', or --train.device cpu")
+        if caster == "warp":
+            from sparsewalk.sim.mujoco_warp import _import_warp
+
+            _import_warp("--env.depth.caster warp")
+        return caster
+
     # -- public API -------------------------------------------------------------------------------
+    @on_device
     def reset(self) -> dict[str, torch.Tensor]:
         """Reset every env; returns the first observations."""
         ids = torch.arange(self.num_envs)
@@ -116,12 +199,13 @@ class LocomotionEnv:
             self.depth.reset(ids, self.tile, self.backend.qpos)
         return self._observe(ids)
 
+    @on_device
     def step(self, actions: torch.Tensor) -> StepResult:
         """Apply actions (N, 12) for one control step (``decimation`` physics steps)."""
         ec = self.cfg.env
         self.last_last_actions = self.last_actions
         self.last_actions = self.actions
-        self.actions = actions.detach().to(torch.float32).clamp(-ec.action_clip, ec.action_clip)
+        self.actions = actions.detach().to(self.device, torch.float32).clamp(-ec.action_clip, ec.action_clip)
         targets = self.default_pose + lite3.ACTION_SCALE * self.actions
         if bool(self.action_delay.any()):  # the first `delay` physics steps still track the previous targets
             previous = self.default_pose + lite3.ACTION_SCALE * self.last_actions
@@ -360,9 +444,12 @@ class LocomotionEnv:
             "on_track": self.on_track.clone(),
             "curriculum": self.curriculum.state_dict() if self.curriculum is not None else None,
             "depth": self.depth.state_dict() if self.depth is not None else None,
+            "device": self.device.type,
         }
 
+    @on_device
     def load_state_dict(self, st: dict) -> None:
+        st = {k: v if k == "gen" else to_device(v, self.device) for k, v in st.items()}
         if st["actions"].shape[0] != self.num_envs:
             raise ValueError(
                 f"env state has {st['actions'].shape[0]} envs, this env has {self.num_envs}: "

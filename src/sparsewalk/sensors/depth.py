@@ -70,6 +70,17 @@ def quat_to_mat(q: np.ndarray) -> np.ndarray:
     ], -2)
 
 
+def torch_quat_to_mat(q: torch.Tensor) -> torch.Tensor:
+    """:func:`quat_to_mat` in torch."""
+    q = q / q.norm(dim=-1, keepdim=True)
+    w, x, y, z = q.unbind(-1)
+    return torch.stack([
+        torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        torch.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        torch.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
 def preprocess(depth: torch.Tensor | np.ndarray, near: float, far: float):
     """Metric z-depth [m] -> policy input in [-0.5, 0.5]: invalid -> far, clip to [near, far], normalise."""
     if isinstance(depth, np.ndarray):
@@ -158,6 +169,7 @@ class DepthCamera:
         self.planes = planes / np.linalg.norm(planes, axis=1, keepdims=True)
         self.mount = np.asarray(cfg.mount_pos, dtype=np.float64)
         self.tmax = cfg.far * 1.01
+        self._casters: dict = {}
 
     @staticmethod
     def _bounding_radius(kind: int, size: np.ndarray) -> float:
@@ -190,6 +202,45 @@ class DepthCamera:
             pos[k] = d.geom_xpos[ids]
             mat[k] = d.geom_xmat[ids].reshape(G, 3, 3)
         return pos, mat
+
+    def camera_poses_torch(self, qpos: torch.Tensor, jitter: torch.Tensor | None = None):
+        """:meth:`camera_poses` in torch on ``qpos``'s device (float32)."""
+        q = qpos.float()
+        R_t = torch_quat_to_mat(q[:, 3:7])
+        mount = torch.as_tensor(self.mount, dtype=torch.float32, device=q.device).expand(len(q), 3)
+        pitch = torch.full((len(q),), math.radians(self.cfg.mount_pitch_deg), device=q.device)
+        if jitter is not None:
+            mount = mount + jitter[:, :3].float()
+            pitch = pitch + jitter[:, 3].float()
+        s, c = torch.sin(pitch), torch.cos(pitch)
+        z, o = torch.zeros_like(pitch), torch.ones_like(pitch)
+        mount_rot = torch.stack([torch.stack([z, s, -c], -1), torch.stack([-o, z, z], -1),
+                                 torch.stack([z, c, s], -1)], -2)  # as mount_rotation()
+        return q[:, :3] + (R_t @ mount[..., None])[..., 0], R_t @ mount_rot
+
+    def render_torch(self, tiles: torch.Tensor, qpos: torch.Tensor, jitter: torch.Tensor | None = None,
+                     geom_poses=None) -> torch.Tensor:
+        """:meth:`render` with the Warp kernel on ``qpos``'s device (CUDA, or Warp's CPU device): (K, H, W)
+        float32 torch. ``geom_poses``: the robot geoms' world positions (K, G, 3) and rotations (K, G, 3, 3)
+        when the caller has them (the Warp backend's kinematics); else forward kinematics on the host."""
+        import warp as wp
+
+        from sparsewalk.sensors._depth_warp import WarpCaster
+
+        dev = qpos.device
+        key = str(dev)
+        if key not in self._casters:
+            wp.config.quiet = True
+            wp.init()
+            self._casters[key] = WarpCaster(self.rays, self.dirs, self.gtypes, self.gsize, self.gradius, self.tmax,
+                                            wp.device_from_torch(dev))
+        K = len(qpos)
+        if geom_poses is None:
+            gpos, gmat = self.robot_poses(qpos.detach().cpu().double().numpy())
+            geom_poses = (torch.from_numpy(gpos).to(dev), torch.from_numpy(gmat).to(dev))
+        origins, rots = self.camera_poses_torch(qpos, jitter)
+        out = self._casters[key].render(origins, rots, tiles, *geom_poses)
+        return out.view(K, self.cfg.height, self.cfg.width)
 
     def render(self, tiles, qpos, jitter=None) -> np.ndarray:
         """(K, H, W) float32 z-depth [m] of K envs; ``far * 1.01`` where nothing is hit within range.
@@ -310,8 +361,12 @@ class DepthStream:
     """
 
     def __init__(self, cfg: DepthConfig, camera: DepthCamera, num_envs: int, control_dt: float,
-                 gen: torch.Generator) -> None:
+                 gen: torch.Generator, caster: str = "numba", geom_poses=None) -> None:
+        """``caster``: 'numba' (host) or 'warp' (:meth:`DepthCamera.render_torch` on the env's device, with
+        ``geom_poses(ids)`` giving the robot geoms' poses when the physics has them). The buffers are made on
+        the current default device (the env's)."""
         self.cfg, self.camera, self.gen = cfg, camera, gen
+        self.caster, self.geom_poses = caster, geom_poses
         self.control_dt = control_dt
         self.period = int(round(1.0 / (cfg.rate_hz * control_dt)))
         n, H, W = num_envs, cfg.height, cfg.width
@@ -338,8 +393,12 @@ class DepthStream:
 
     def _render(self, ids: torch.Tensor, tiles: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
         cfg = self.cfg
-        metric = torch.from_numpy(self.camera.render(tiles[ids].numpy(), qpos[ids].numpy(),
-                                                     self.jitter[ids].double().numpy()))
+        if self.caster == "warp":
+            poses = self.geom_poses(ids) if self.geom_poses is not None else None
+            metric = self.camera.render_torch(tiles[ids], qpos[ids], self.jitter[ids], poses)
+        else:
+            metric = torch.from_numpy(self.camera.render(tiles[ids].numpy(), qpos[ids].numpy(),
+                                                         self.jitter[ids].double().numpy()))
         if cfg.noise:
             metric = add_noise(metric, cfg, self.gen, self.noise_scale[ids] if self.scaled else None)
         return preprocess(metric, cfg.near, cfg.far).float()

@@ -57,12 +57,15 @@ class HeightSampler:
         self.floor = floor
         self.P, self.H, self.W = grids.shape
         self.res, self.width = res, width
-        self.body = body_points()
-        self.foot = foot_points()
-        self._grids_np = self.grids.numpy()
-        self._floor_np = self.floor.numpy().astype(np.float32)
-        self._body_np = self.body.numpy()
-        self._foot_np = self.foot.numpy()
+        self.body = body_points().to(grids.device)
+        self.foot = foot_points().to(grids.device)
+        self.use_numba = _numba is not None and grids.device.type == "cpu"
+        """The fused numba pass on the host; the torch path (same values) on any other device."""
+        if self.use_numba:
+            self._grids_np = self.grids.numpy()
+            self._floor_np = self.floor.numpy().astype(np.float32)
+            self._body_np = self.body.numpy()
+            self._foot_np = self.foot.numpy()
 
     def cells(self, tile: torch.Tensor, xy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Flat cell indices (N, K) into the grid stack for world points xy (N, K, 2), and an in-tile mask."""
@@ -79,8 +82,8 @@ class HeightSampler:
         return torch.where(ok, h, self.floor[tile][:, None])
 
     def maps(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor, feet_xy: torch.Tensor) -> torch.Tensor:
-        """(N, 561 + 100) [H^b flattened, H^f flattened] in one fused pass (numba when available)."""
-        if _numba is None:
+        """(N, 561 + 100) [H^b flattened, H^f flattened] in one fused pass (numba on the host when available)."""
+        if not self.use_numba:
             n = tile.shape[0]
             return torch.cat([self.body_map(tile, base_pos, yaw).reshape(n, -1),
                               self.foot_maps(tile, base_pos, yaw, feet_xy).reshape(n, -1)], -1)

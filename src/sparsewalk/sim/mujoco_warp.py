@@ -1,8 +1,9 @@
 """MuJoCo Warp backend: the same MJCF and env logic, all envs as Warp "worlds" on a GPU (or, for tests,
 on Warp's CPU device).
 
-State is exposed through zero-copy ``wp.to_torch`` views of the Warp arrays (on a GPU the env, which runs
-its torch logic, heightmaps and depth on the CPU, reads CPU copies refreshed after every step). The per-env physical
+State is exposed through zero-copy ``wp.to_torch`` views of the Warp arrays: the env reads them in place
+when it runs on the backend's device (``--train.device auto`` on a GPU, and Warp's CPU device), else it
+reads host copies refreshed after every step (``--train.device cpu`` with the physics on a GPU). The per-env physical
 parameters and the terrain tile of each env live in batched model fields (``put_model(batch_sizes=...)``):
 geom positions, sizes, bounding boxes and friction, the torso mass and centre of mass, and the actuator
 gains, so moving an env to another tile writes a few rows instead of recompiling. On CUDA the
@@ -10,6 +11,8 @@ gains, so moving an env to another tile writes a few rows instead of recompiling
 """
 
 from __future__ import annotations
+
+import os
 
 import mujoco
 import torch
@@ -22,12 +25,12 @@ BATCHED = ("geom_pos", "geom_size", "geom_aabb", "geom_rbound", "geom_friction",
            "actuator_gainprm", "actuator_biasprm")
 
 
-def _import_warp():
+def _import_warp(what: str = "--sim.backend warp"):
     try:
         import mujoco_warp as mjw
         import warp as wp
     except ImportError as e:
-        raise ConfigError(f"--sim.backend warp needs MuJoCo Warp ({e.name} is missing): install it with "
+        raise ConfigError(f"{what} needs MuJoCo Warp ({e.name} is missing): install it with "
                           "`pip install 'sparsewalk[gpu]'` (mujoco-warp, warp-lang)") from None
     return wp, mjw
 
@@ -35,8 +38,9 @@ def _import_warp():
 def pick_device(cfg: SimConfig, wp) -> str:
     if cfg.warp_device == "cpu":
         return "cpu"
-    if wp.get_cuda_device_count() > 0:
-        return "cuda:0"
+    count = wp.get_cuda_device_count()
+    if count > 0:  # one GPU per torchrun rank
+        return f"cuda:{int(os.environ.get('LOCAL_RANK', '0')) % count}"
     if cfg.warp_device == "cuda":
         raise ConfigError("--sim.warp-device cuda: no CUDA device found; allowed 'auto' (falls back to Warp's "
                           "CPU device when --sim.warp-cpu-fallback) or 'cpu'")
@@ -80,28 +84,61 @@ class MujocoWarpBackend:
         self._torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, lite3.TORSO_BODY)
         self._nominal_mass = float(m.body_mass[self._torso])
         self._nominal_ipos = torch.tensor(m.body_ipos[self._torso], dtype=self._body_ipos.dtype)
-        self._friction = torch.full((num_envs,), float(m.geom_friction[0, 0]))
+        self._friction = torch.full((num_envs,), float(m.geom_friction[0, 0]), device=self._qpos.device)
         self._graph = None
+        self._tile_geoms: dict[int, tuple] = {}
+        self._kinematics_fresh = False
+        self.host_state = self.device != "cpu"
+        """The state properties are host copies (True on a GPU until :meth:`share_state`)."""
         self._refresh()
 
+    def _torch_done(self) -> None:
+        """Wait for torch's writes into the shared arrays (torch and Warp use their own CUDA streams)."""
+        if self.device.startswith("cuda"):
+            torch.cuda.synchronize(self.device)
+
+    def share_state(self) -> None:
+        """Expose the state as the zero-copy device tensors themselves (the env runs on this device)."""
+        self.host_state = False
+        self._host = {}
+
     # -- state ------------------------------------------------------------------------------------
-    # The env's torch logic, heightmaps and depth run on the CPU: on Warp's CPU device the state tensors are
-    # the zero-copy views themselves; on a GPU they are CPU copies refreshed after every step and reset.
+    # The state tensors are the zero-copy views themselves, or host copies refreshed after every step and
+    # reset when the env runs on the CPU and the physics on a GPU (``host_state``).
     def _refresh(self) -> None:
-        if self.device != "cpu":
+        self._kinematics_fresh = False
+        if self.host_state:
             self._host = {"qpos": self._qpos.cpu(), "qvel": self._qvel.cpu(), "sens": self._sens.cpu()}
 
     @property
     def qpos(self) -> torch.Tensor:
-        return self._qpos if self.device == "cpu" else self._host["qpos"]
+        return self._host["qpos"] if self.host_state else self._qpos
 
     @property
     def qvel(self) -> torch.Tensor:
-        return self._qvel if self.device == "cpu" else self._host["qvel"]
+        return self._host["qvel"] if self.host_state else self._qvel
 
     @property
     def sensordata(self) -> torch.Tensor:
-        return self._sens if self.device == "cpu" else self._host["sens"]
+        return self._host["sens"] if self.host_state else self._sens
+
+    def geom_poses(self, env_ids: torch.Tensor, geom_ids) -> tuple[torch.Tensor, torch.Tensor]:
+        """World positions (K, G, 3) and rotation matrices (K, G, 3, 3) of geoms ``geom_ids`` of envs
+        ``env_ids`` at the current state (forward kinematics on the device, once per state), for the depth
+        ray caster."""
+        if not self._kinematics_fresh:
+            self._torch_done()
+            with self.wp.ScopedDevice(self.device):
+                self.mjw.kinematics(self.mw, self.dw)
+                self.wp.synchronize_device()
+            self._kinematics_fresh = True
+        key = tuple(int(g) for g in geom_ids)
+        if getattr(self, "_geom_key", None) != key:
+            self._geom_key, self._geom_sel = key, torch.as_tensor(key, dtype=torch.long, device=self._qpos.device)
+        ids = env_ids.to(self._qpos.device)
+        xpos = self.wp.to_torch(self.dw.geom_xpos)[ids][:, self._geom_sel]
+        xmat = self.wp.to_torch(self.dw.geom_xmat)[ids][:, self._geom_sel]
+        return xpos, xmat.reshape(len(ids), len(key), 3, 3)
 
     def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
         ids = env_ids.to(self._qpos.device)
@@ -119,6 +156,7 @@ class MujocoWarpBackend:
         t = targets.detach().to(self._ctrl_steps)
         self._ctrl_steps[:] = t.transpose(0, 1) if t.ndim == 3 else t[None]
         wp = self.wp
+        self._torch_done()
         with wp.ScopedDevice(self.device):
             if self.device.startswith("cuda") and self.cfg.warp_graph:
                 if self._graph is None:
@@ -141,7 +179,7 @@ class MujocoWarpBackend:
                 raise KeyError(f"unknown physics parameter {key!r}: allowed {sorted(allowed)}")
             v = v.detach().to(self._qpos.device)
             if key == "friction":
-                self._friction[env_ids] = v.float().cpu()
+                self._friction[ids] = v.to(self._friction)
                 self._geom["geom_friction"][ids, :, 0] = v.to(self._geom["geom_friction"]).unsqueeze(-1)
             elif key == "added_mass":
                 self._body_mass[ids, self._torso] = (self._nominal_mass + v).to(self._body_mass)
@@ -169,17 +207,24 @@ class MujocoWarpBackend:
                                  "tile must be padded to the same geom count")
             ids = torch.tensor(rows, device=self._qpos.device)
             g = self._geom
-            g["geom_pos"][ids] = torch.as_tensor(model.geom_pos, dtype=g["geom_pos"].dtype, device=ids.device)
-            g["geom_size"][ids] = torch.as_tensor(model.geom_size, dtype=g["geom_size"].dtype, device=ids.device)
-            g["geom_aabb"][ids] = torch.as_tensor(model.geom_aabb.reshape(-1, 2, 3), dtype=g["geom_aabb"].dtype,
-                                                  device=ids.device)
-            g["geom_rbound"][ids] = torch.as_tensor(model.geom_rbound, dtype=g["geom_rbound"].dtype,
-                                                    device=ids.device)
-            g["geom_friction"][ids, :, 0] = self._friction[rows].to(g["geom_friction"]).unsqueeze(-1)
+            for name, value in zip(("geom_pos", "geom_size", "geom_aabb", "geom_rbound"), self._tile_rows(model)):
+                g[name][ids] = value
+            g["geom_friction"][ids, :, 0] = self._friction[ids].to(g["geom_friction"]).unsqueeze(-1)
+
+    def _tile_rows(self, model) -> tuple:
+        """A tile model's geom positions, sizes, bounding boxes and radii on the device (cached per model)."""
+        key = id(model)
+        if key not in self._tile_geoms:
+            g = self._geom
+            arrays = (model.geom_pos, model.geom_size, model.geom_aabb.reshape(-1, 2, 3), model.geom_rbound)
+            self._tile_geoms[key] = (model, tuple(
+                torch.as_tensor(a, dtype=g[name].dtype, device=self._qpos.device)
+                for name, a in zip(("geom_pos", "geom_size", "geom_aabb", "geom_rbound"), arrays)))
+        return self._tile_geoms[key][1]
 
     def state_dict(self) -> dict:
         return {"qpos": self._qpos.cpu().clone(), "qvel": self._qvel.cpu().clone(), "warm": self._warm.cpu().clone(),
-                "friction": self._friction.clone(), "body_mass": self._body_mass.cpu().clone(),
+                "friction": self._friction.cpu().clone(), "body_mass": self._body_mass.cpu().clone(),
                 "body_ipos": self._body_ipos.cpu().clone(), "gain": self._gain.cpu().clone(),
                 "bias": self._bias.cpu().clone()}
 
@@ -188,7 +233,8 @@ class MujocoWarpBackend:
         self._qvel.copy_(st["qvel"])
         self._warm.copy_(st["warm"])
         self._refresh()
-        self._friction = st["friction"].clone()
+        self._friction = st["friction"].to(self._friction).clone()
+        self._geom["geom_friction"][:, :, 0] = self._friction.to(self._geom["geom_friction"]).unsqueeze(-1)
         for name, dst in (("body_mass", self._body_mass), ("body_ipos", self._body_ipos), ("gain", self._gain),
                           ("bias", self._bias)):
             dst.copy_(st[name])

@@ -114,6 +114,15 @@ class TerrainPool:
         self.type_id = torch.tensor([types.index(i.type) for i in self.index])
         self.level = torch.tensor([i.level for i in self.index])
 
+    TENSORS = ("heights", "masks", "edge_penalty", "floor", "sparse_start", "sparse_end", "spawn", "footholds",
+               "num_footholds", "type_id", "level")
+
+    def to(self, device) -> "TerrainPool":
+        """Move the per-tile tables (heights, masks, spawn points, ...) to ``device``, in place."""
+        for name in self.TENSORS:
+            setattr(self, name, getattr(self, name).to(device))
+        return self
+
     def __len__(self) -> int:
         return len(self.layouts)
 

@@ -20,6 +20,7 @@ from sparsewalk.algo.ppo import PPO
 from sparsewalk.algo.storage import RolloutStorage
 from sparsewalk.config import Config
 from sparsewalk.env import LocomotionEnv
+from sparsewalk.env.env import device_scope, on_device, to_device
 from sparsewalk.train import checkpoint as ckpt
 from sparsewalk.train import distributed as dist
 
@@ -93,8 +94,17 @@ class Trainer:
         self.rank, self.world_size = dist.world()
         # every rank steps its own envs (its own seed); rank 0 logs and writes checkpoints
         self.env = LocomotionEnv(cfg, seed=cfg.train.seed + 1000 * self.rank)
+        self.device = self.env.device
+        """Where the networks, rollouts and the env live (``--train.device``)."""
+        with device_scope(self.device):
+            self._start(payload)
+        self.writer = None
+        self._recent: dict[str, list[float]] = {}
+
+    def _start(self, payload: dict | None) -> None:
+        cfg = self.cfg
         torch.manual_seed(cfg.train.seed)  # network initialisation is the only user of the global RNG
-        self.gen = torch.Generator().manual_seed(cfg.train.seed + 1 + 1000 * self.rank)
+        self.gen = torch.Generator(self.device).manual_seed(cfg.train.seed + 1 + 1000 * self.rank)
         self._build()
         dist.broadcast_parameters(self.policy)
         self.iteration = 0
@@ -113,16 +123,20 @@ class Trainer:
                         group["lr"] = self.ppo.learning_rate
             self._fresh_start()
             self.obs = self.env.reset()
-        self.writer = None
-        self._recent: dict[str, list[float]] = {}
 
     def _build(self) -> None:
         """Policy, optimiser and rollout storage of the model kind ('mlp' here; see PaperTrainer)."""
         cfg = self.cfg
-        self.policy = build_policy(cfg, self.env)
+        self.policy = self._on_device_policy(lambda: build_policy(cfg, self.env))
         self.ppo = PPO(self.policy, cfg.ppo)
         self.storage = RolloutStorage(cfg.ppo.num_steps, self.env.num_envs, self.env.policy_obs_dim,
                                       self.env.critic_obs_dim, self.env.num_actions)
+
+    def _on_device_policy(self, make):
+        """``make()``'s module, initialised on the CPU (the same weights on every device), on ``self.device``."""
+        with torch.device("cpu"):
+            module = make()
+        return module.to(self.device)
 
     def _fresh_start(self) -> None:
         """Hook for a run that starts afresh (not ``--resume``), after any ``--train.init-from``."""
@@ -144,8 +158,9 @@ class Trainer:
             "policy": self.policy.state_dict(),
         }
         if full:
-            local = {"gen": self.gen.get_state(), "env": self.env.state_dict(),
+            local = {"gen": self.gen.get_state(), "device": self.device.type, "env": self.env.state_dict(),
                      "obs": {k: v.clone() for k, v in self.obs.items()}, "learner": self._extra_state()}
+            local = to_device(local, torch.device("cpu"))  # a checkpoint any machine can read
             out.update(ppo=self.ppo.state_dict(), ranks=dist.gather_objects(local), world_size=self.world_size)
         return out
 
@@ -173,19 +188,23 @@ class Trainer:
         # single-process checkpoints of earlier versions keep the rank state at the top level
         ranks = payload.get("ranks") or [{k: payload[k] for k in ("gen", "env", "obs") if k in payload}
                                          | {"learner": payload.get("learner", {})}]
-        if len(ranks) == self.world_size:  # exact resume: every rank continues its own envs
+        saved_device = ranks[0].get("device", "cpu")
+        if len(ranks) == self.world_size and saved_device == self.device.type:
+            # exact resume: every rank continues its own envs
             mine = ranks[self.rank]
             self.gen.set_state(mine["gen"])
             self.env.load_state_dict(mine["env"])
-            self.obs = mine["obs"]
-            self._load_extra_state(mine.get("learner", {}))
-        else:  # another number of ranks: the policy, optimiser and counters carry over, the envs start afresh
+            self.obs = to_device(mine["obs"], self.device)
+            self._load_extra_state(to_device(mine.get("learner", {}), self.device))
+        else:  # another number of ranks or device: the policy, optimiser and counters carry over, the envs restart
             if self.rank == 0:
-                print(f"resuming a {len(ranks)}-rank checkpoint on {self.world_size} ranks: policy, optimiser and "
-                      "counters continue; envs and recurrent states start afresh", file=sys.stderr)
+                print(f"resuming a {len(ranks)}-rank checkpoint of {saved_device} envs on {self.world_size} ranks "
+                      f"of {self.device.type} envs: policy, optimiser and counters continue; envs and recurrent "
+                      "states start afresh", file=sys.stderr)
             self.obs = self.env.reset()
 
     # -- one iteration -----------------------------------------------------------------------------
+    @on_device
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
         env, pol, st, gamma = self.env, self.policy, self.storage, self.cfg.ppo.gamma
@@ -221,6 +240,7 @@ class Trainer:
             if len(v):
                 self._recent.setdefault(k, []).extend(v.float().tolist())
 
+    @on_device
     def update(self) -> dict[str, float]:
         self.policy.train()
         return self.ppo.update(self.storage, self.gen)
@@ -318,8 +338,8 @@ class PaperTrainer(Trainer):
         dc = cfg.env.depth
         self.depth_shape = (dc.frames, dc.height, dc.width) if dc.enabled else None
         p = cfg.ppo
-        self.policy = PaperPolicy.from_config(cfg)
-        self.teacher = load_teacher(cfg, env) if cfg.train.teacher else None
+        self.policy = self._on_device_policy(lambda: PaperPolicy.from_config(cfg))
+        self.teacher = load_teacher(cfg, env).to(self.device) if cfg.train.teacher else None
         self.ppo = PaperPPO(self.policy, p, cfg.model, distill=self.teacher is not None)
         foot_dim = 100 if cfg.model.foot_target == "heightmap" else 4
         self.storage = SequenceStorage(p.num_steps, env.num_envs, env.policy_obs_dim, env.critic_obs_dim,
@@ -371,6 +391,7 @@ class PaperTrainer(Trainer):
             self.seen_version = version.clone()
         return changed
 
+    @on_device
     @torch.no_grad()
     def collect(self) -> dict[str, float]:
         from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
