@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import torch
@@ -18,6 +19,8 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
     """
     payload = ckpt.load(path)
     cfg: Config = payload["config_obj"]
+    # evals, play and export run the policy on the host: so do their envs, whatever device it trained on
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, device="cpu"))
     if preset is not None:
         get_preset(preset)  # unknown names fail here, listing the allowed ones
         if preset != cfg.preset:
