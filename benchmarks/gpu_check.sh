@@ -1,23 +1,36 @@
 #!/usr/bin/env bash
 # GPU check for one NVIDIA GPU (sized for < 10 min on an H100):
 #   1. env steps/s of the `proposed` preset at 4096 envs on MuJoCo Warp: the full env and bare physics;
-#   2. a short training burst of `proposed` at 4096 envs (one warm-up and one timed iteration) with its reward
+#   2. the depth ray caster's Warp kernel on the GPU vs numba on the host's cores (4096 images);
+#   3. a short training burst of `proposed` at 4096 envs (one warm-up and one timed iteration) with its reward
 #      trend; the update takes 1 joint step in 20 (--joint-minibatches 1, docs/model.md) to fit the time;
-#   3. GPU memory in use.
+#   4. a 64-env training run on the GPU that is stopped after 1 iteration and resumed (checkpoints on CUDA);
+#   5. GPU memory in use.
+# Everything runs on the GPU (--train.device auto): physics, the env's torch logic, heightmaps, the depth
+# ray caster (--env.depth.caster auto = warp), the networks and the rollouts.
 # Last line: gpu_env_steps_per_s=<x> gpu_train_env_steps_per_s=<y> (nan for a step that ran out of time).
-# Note: physics runs on the GPU; the env's torch logic, heightmaps, the depth ray caster and the networks run
-# on the CPU, so the figures are bound by the host's cores.
+# GPU_CHECK_ENVS=16 bash benchmarks/gpu_check.sh runs the same steps small, as a smoke test without a GPU.
 set -uo pipefail
+N=${GPU_CHECK_ENVS:-4096}
 cd "$(dirname "$0")/.."
 # the device hosts may be offline: install only what is missing
 python -c "import sparsewalk, mujoco_warp" 2>/dev/null || python -m pip install -q -e ".[gpu]" || {
   echo "could not install sparsewalk[gpu] (offline?): carry an environment that has it" >&2; exit 2; }
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-env_out=$(timeout 200 sparsewalk bench env --preset proposed --terrain mixed --num-envs 4096 --backend warp \
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || echo "no nvidia-smi: no GPU here"
+env_out=$(timeout 150 sparsewalk bench env --preset proposed --terrain mixed --num-envs "$N" --backend warp \
   --steps 30 --repeats 3 | tee /dev/stderr | tail -1)
-train_out=$(timeout 330 sparsewalk bench train --preset proposed --num-envs 4096 --backend warp --iterations 1 \
+timeout 60 sparsewalk bench depth --num-envs "$N" --repeats 3 --check 8 | grep -E "ms per image|Warp|ms_per" || true
+train_out=$(timeout 270 sparsewalk bench train --preset proposed --num-envs "$N" --backend warp --iterations 1 \
   --joint-minibatches 1 | tee /dev/stderr | tail -1)
-nvidia-smi --query-gpu=memory.used --format=csv,noheader
+run=$(mktemp -d)
+small=(--preset proposed --sim.backend warp --env.num-envs 64 --train.run-dir "$run" --train.save-interval 1)
+if timeout 60 sparsewalk train "${small[@]}" --train.max-iterations 1 >/dev/null 2>"$run/err1" &&
+   timeout 60 sparsewalk train "${small[@]}" --train.max-iterations 2 --resume >/dev/null 2>"$run/err2"; then
+  echo "train + resume on the GPU: ok ($(wc -l < "$run/metrics.jsonl") iterations logged)"
+else
+  echo "train + resume on the GPU: FAILED"; tail -5 "$run"/err* >&2
+fi
+nvidia-smi --query-gpu=memory.used --format=csv,noheader 2>/dev/null || true
 env_sps=$(echo "$env_out" | sed -nE 's/^env_steps_per_s=([0-9.]+).*/\1/p')
 train_sps=$(echo "$train_out" | sed -nE 's/.*train_env_steps_per_s=([0-9.]+).*/\1/p')
 echo "gpu_env_steps_per_s=${env_sps:-nan} gpu_train_env_steps_per_s=${train_sps:-nan}"

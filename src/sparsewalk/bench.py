@@ -30,6 +30,7 @@ def bench_env(cfg: Config, steps: int = 100, repeats: int = 5, seed: int = 0,
         envs["flat"] = LocomotionEnv(flat_cfg, seed=seed)
     n = cfg.env.num_envs
     gen = torch.Generator().manual_seed(seed)
+    physics_device = str(getattr(envs["env"].backend, "device", "cpu"))
     device = envs["env"].device  # the GPU with MuJoCo Warp on CUDA (--train.device auto)
     actions = [0.5 * torch.randn(n, 12, generator=gen).to(device) for _ in range(steps)]
     targets = [lite3.DEFAULT_POSE_TENSOR.to(device) + lite3.ACTION_SCALE * a for a in actions]
@@ -47,7 +48,8 @@ def bench_env(cfg: Config, steps: int = 100, repeats: int = 5, seed: int = 0,
         e.close()
     med = {k: statistics.median(v) for k, v in runs.items()}
     out = {"env_steps_per_s": med["env"], "physics_steps_per_s": med["physics"],
-           "ratio": med["env"] / med["physics"], "runs": runs}
+           "ratio": med["env"] / med["physics"], "runs": runs, "device": str(device),
+           "physics_device": physics_device}
     if flat_cfg is not None:
         out["flat_env_steps_per_s"] = med["flat"]
         out["terrain_vs_flat"] = med["env"] / med["flat"]
@@ -141,6 +143,7 @@ def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
     with tempfile.TemporaryDirectory() as d:
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, run_dir=d))
         tr = make_trainer(cfg, quiet=True)
+        device = str(tr.device)
         runs, rewards = [], []
         for k in range(warmup + iterations):
             stats = tr.train_iteration()
@@ -154,7 +157,7 @@ def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
     env_s, depth_s = med("time/env_step_s"), med("time/depth_s")
     return {"train_env_steps_per_s": n / (collect + update), "collect_s": collect, "update_s": update,
             "env_step_s": env_s, "depth_s": depth_s, "policy_s": collect - env_s if env_s else collect,
-            "steps_per_iteration": n, "iterations": iterations, "rewards": rewards}
+            "steps_per_iteration": n, "iterations": iterations, "rewards": rewards, "device": device}
 
 
 class _SyntheticRobot:

@@ -196,6 +196,8 @@ class BenchTrainCommand:
     """Physics and torch threads; 0 uses every core."""
     backend: Literal["mujoco", "warp"] = "mujoco"
     """Physics backend."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where the env, heightmaps, depth, networks and rollouts run (``--train.device``)."""
     joint_minibatches: int | None = None
     """Paper model: minibatches per update that take the joint step on every loss (model.joint_minibatches;
     0 = all); None keeps the preset's."""
@@ -356,6 +358,8 @@ class BenchEnvCommand:
     """'flat', 'mixed' or a tile type; a terrain is also timed against the flat env in the same run."""
     backend: Literal["mujoco", "warp"] = "mujoco"
     """Physics backend ('warp': MuJoCo Warp on the GPU, or on Warp's CPU device without one)."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where the env's torch logic, heightmaps and depth run (``--train.device``)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -548,7 +552,8 @@ def _bench(argv: list[str]) -> int:
     if cmd.num_envs <= 0 or cmd.steps <= 0 or cmd.repeats <= 0:
         raise ConfigError("invalid bench option: --num-envs, --steps and --repeats must be >= 1")
     cfg = with_num_envs(base, cmd.num_envs)
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads, backend=cmd.backend))
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads, backend=cmd.backend),
+                              train=dataclasses.replace(cfg.train, device=cmd.device))
     set_threads(cmd.threads)
     flat = None
     if cmd.terrain != "flat":
@@ -560,7 +565,7 @@ def _bench(argv: list[str]) -> int:
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain=cmd.terrain))
     r = bench_env(cfg, steps=cmd.steps, repeats=cmd.repeats, flat_cfg=flat)
     print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; terrain {cmd.terrain}; num_envs {cmd.num_envs}; "
-          f"{cmd.repeats} runs x {cmd.steps} control steps")
+          f"{cmd.repeats} runs x {cmd.steps} control steps; physics on {r['physics_device']}, env on {r['device']}")
     for name, runs in r["runs"].items():
         print(f"{name + ' runs (steps/s):':24s}" + " ".join(f"{x:.0f}" for x in runs))
     line = (f"env_steps_per_s={r['env_steps_per_s']:.0f} physics_steps_per_s={r['physics_steps_per_s']:.0f} "
@@ -660,7 +665,7 @@ def _bench_train(argv: list[str]) -> int:
 
     cfg = with_num_envs(get_preset(cmd.preset), cmd.num_envs)
     cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, nthread=cmd.threads, backend=cmd.backend),
-                              train=dataclasses.replace(cfg.train, torch_threads=cmd.threads))
+                              train=dataclasses.replace(cfg.train, torch_threads=cmd.threads, device=cmd.device))
     if cmd.joint_minibatches is not None:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, joint_minibatches=cmd.joint_minibatches))
     set_threads(cmd.threads)
@@ -669,7 +674,8 @@ def _bench_train(argv: list[str]) -> int:
     joint = (f"; joint steps per update {cfg.model.joint_minibatches or cfg.ppo.epochs * cfg.ppo.minibatches} of "
              f"{cfg.ppo.epochs * cfg.ppo.minibatches}" if cfg.model.kind == "paper" else "")
     print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
-          f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations{joint}")
+          f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations{joint}; "
+          f"on {r['device']}")
     print(f"iteration {it:.2f} s = collection {r['collect_s']:.2f} s (env steps {r['env_step_s']:.2f} s, of which "
           f"depth {r['depth_s']:.2f} s; policy and bookkeeping {r['policy_s']:.2f} s) + update {r['update_s']:.2f} s")
     print("mean step reward per iteration (warm-up first): " + " ".join(f"{x:.4f}" for x in r["rewards"]))

@@ -230,7 +230,9 @@ class DepthCamera:
         dev = qpos.device
         key = str(dev)
         if key not in self._casters:
-            wp.config.quiet = True
+            from sparsewalk.sim.mujoco_warp import quiet_warp
+
+            quiet_warp(wp)
             wp.init()
             self._casters[key] = WarpCaster(self.rays, self.dirs, self.gtypes, self.gsize, self.gradius, self.tmax,
                                             wp.device_from_torch(dev))

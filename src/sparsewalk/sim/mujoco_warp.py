@@ -32,7 +32,15 @@ def _import_warp(what: str = "--sim.backend warp"):
     except ImportError as e:
         raise ConfigError(f"{what} needs MuJoCo Warp ({e.name} is missing): install it with "
                           "`pip install 'sparsewalk[gpu]'` (mujoco-warp, warp-lang)") from None
+    quiet_warp(wp)
     return wp, mjw
+
+
+def quiet_warp(wp) -> None:
+    """No banner and no per-module compile/load lines (Warp >= 1.10 logs those at INFO level)."""
+    wp.config.quiet = True
+    if hasattr(wp, "LOG_WARNING"):
+        wp.config.log_level = wp.LOG_WARNING
 
 
 def pick_device(cfg: SimConfig, wp) -> str:
@@ -56,7 +64,6 @@ class MujocoWarpBackend:
     def __init__(self, cfg: SimConfig, num_envs: int, template: mujoco.MjModel | None = None) -> None:
         wp, mjw = _import_warp()
         self.wp, self.mjw, self.cfg = wp, mjw, cfg
-        wp.config.quiet = True
         self.device = pick_device(cfg, wp)
         m = template if template is not None else load_model(cfg)
         self.base_model = m
