@@ -104,6 +104,8 @@ def test_missing_extra_and_missing_gpu_are_clear(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", fake)
     with pytest.raises(ConfigError, match=r"pip install 'sparsewalk\[gpu\]'"):
         backend_mod._import_warp()
+    with pytest.raises(ConfigError, match=r"--env.depth.caster warp needs MuJoCo Warp.*sparsewalk\[gpu\]"):
+        backend_mod._import_warp("--env.depth.caster warp")
     monkeypatch.setattr(builtins, "__import__", real)
 
     class NoGpu:
@@ -201,7 +203,9 @@ def test_paper_training_runs_and_resumes_exactly_on_the_device_path(tmp_path):
 
 
 def test_device_choices_are_clear():
-    from sparsewalk.env.env import resolve_device
+    import types
+
+    from sparsewalk.env.env import LocomotionEnv, resolve_device
 
     assert resolve_device("auto", "cpu") == torch.device("cpu")
     assert resolve_device("auto", "cuda:1") == torch.device("cuda:1")
@@ -210,6 +214,45 @@ def test_device_choices_are_clear():
         resolve_device("cuda", "cpu")
     with pytest.raises(ConfigError, match="unknown --train.device 'tpu'"):
         resolve_device("tpu", "cpu")
+    # the caster follows the env's device; numba cannot cast for an env on a GPU
+    cfg = _device_path_cfg("auto")
+    on_gpu = types.SimpleNamespace(cfg=cfg, device=torch.device("cuda", 0))
+    assert LocomotionEnv.depth_caster(on_gpu) == "warp"
+    assert LocomotionEnv.depth_caster(types.SimpleNamespace(cfg=cfg, device=torch.device("cpu"))) == "numba"
+    with pytest.raises(ConfigError, match="caster numba casts on the host.*allowed 'warp' or 'auto'"):
+        LocomotionEnv.depth_caster(types.SimpleNamespace(cfg=_device_path_cfg("numba"), device=on_gpu.device))
+
+
+def test_train_device_cuda_without_a_gpu_is_a_clear_cli_error(capsys):
+    from sparsewalk.cli import main
+
+    rc = main(["train", "--preset", "flat_blind", "--env.num-envs", "2", "--train.device", "cuda"])
+    assert rc != 0
+    assert "--train.device cuda needs the physics on CUDA" in capsys.readouterr().err
+
+
+def test_a_checkpoint_of_envs_on_another_device_resumes_with_fresh_envs(tmp_path, capsys):
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.trainer import CHECKPOINT, make_trainer
+
+    base = _device_path_cfg("numba")
+    cfg = dataclasses.replace(base, sim=dataclasses.replace(base.sim, backend="mujoco"),
+                              train=dataclasses.replace(base.train, run_dir=str(tmp_path)))
+    a = make_trainer(cfg, quiet=True)
+    a.train_iteration()
+    a.save()
+    a.env.close()
+    path = tmp_path / CHECKPOINT
+    payload = ckpt.load(path)
+    payload["ranks"][0]["device"] = "cuda"  # as if written by a run whose envs lived on a GPU
+    payload.pop("config_obj", None)
+    ckpt.save(path, payload)
+    b = make_trainer(cfg, resume=True, quiet=True)
+    assert "of cuda envs on 1 ranks of cpu envs" in capsys.readouterr().err
+    assert b.iteration == 1 and torch.equal(b.policy.log_std, a.policy.log_std)
+    assert int(b.env.episode_length.max()) == 0  # the envs started afresh
+    b.train_iteration()
+    b.env.close()
 
 
 def test_a_torchrun_rank_takes_its_own_gpu(monkeypatch):
