@@ -60,3 +60,30 @@ def paper_checkpoint(tmp_path_factory):
     t.save()
     t.env.close()
     return str(d / "policy.pt")
+
+
+@pytest.fixture
+def resume_check():
+    """``check(cfg, after_first=None)``: train one iteration, save, train one more; a trainer resumed from the
+    save must end with the same parameters, bit for bit. ``after_first(trainer, stats, params_before)`` looks
+    at the first iteration."""
+
+    def check(cfg, after_first=None):
+        from sparsewalk.train.trainer import make_trainer
+
+        a = make_trainer(cfg, quiet=True)
+        before = {k: v.clone() for k, v in a.policy.state_dict().items()}
+        stats = a.train_iteration()
+        if after_first is not None:
+            after_first(a, stats, before)
+        a.save()
+        a.train_iteration()
+        straight = {k: v.clone() for k, v in a.policy.state_dict().items()}
+        a.env.close()
+        b = make_trainer(cfg, resume=True, quiet=True)
+        b.train_iteration()
+        for k, v in b.policy.state_dict().items():
+            torch.testing.assert_close(v, straight[k], rtol=0, atol=0, msg=k)
+        b.env.close()
+
+    return check

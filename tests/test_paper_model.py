@@ -284,28 +284,17 @@ def tiny_paper(tmp_path):
         train=dataclasses.replace(cfg.train, run_dir=str(tmp_path), max_iterations=2, save_interval=1))
 
 
-def test_single_stage_training_updates_every_block_and_resumes_exactly(tiny_paper):
-    from sparsewalk.train.trainer import make_trainer
+def test_single_stage_training_updates_every_block_and_resumes_exactly(tiny_paper, resume_check):
+    def first(a, stats, before):
+        for k in ("loss/rough_mse", "loss/refined_l1", "loss/v_mse", "loss/hb_mse", "loss/hf_mse",
+                  "loss/next_obs_mse", "loss/kl", "adasmpl/p_smpl"):
+            assert k in stats and math.isfinite(stats[k]), k
+        for block, mod in a.policy.modules_by_block().items():
+            changed = any(not torch.equal(p, before[n]) for n, p in a.policy.named_parameters()
+                          if any(p is q for q in mod.parameters()))
+            assert changed, f"{block} did not train"
 
-    a = make_trainer(tiny_paper, quiet=True)
-    before = {k: v.clone() for k, v in a.policy.state_dict().items()}
-    stats = a.train_iteration()
-    for k in ("loss/rough_mse", "loss/refined_l1", "loss/v_mse", "loss/hb_mse", "loss/hf_mse", "loss/next_obs_mse",
-              "loss/kl", "adasmpl/p_smpl"):
-        assert k in stats and math.isfinite(stats[k]), k
-    for block, mod in a.policy.modules_by_block().items():
-        changed = any(not torch.equal(p, before[n]) for n, p in a.policy.named_parameters()
-                      if any(p is q for q in mod.parameters()))
-        assert changed, f"{block} did not train"
-    a.save()
-    a.train_iteration()
-    straight = {k: v.clone() for k, v in a.policy.state_dict().items()}
-    a.env.close()
-    b = make_trainer(tiny_paper, resume=True, quiet=True)
-    b.train_iteration()
-    for k, v in b.policy.state_dict().items():
-        torch.testing.assert_close(v, straight[k], rtol=0, atol=0, msg=k)
-    b.env.close()
+    resume_check(tiny_paper, first)
 
 
 def test_eval_of_a_paper_checkpoint_reports_mae(tiny_paper, capsys):

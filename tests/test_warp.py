@@ -5,6 +5,7 @@ fast.
 """
 
 import dataclasses
+import math
 
 import pytest
 import torch
@@ -183,23 +184,15 @@ def test_the_env_sees_the_same_frames_through_the_warp_caster_and_the_backends_k
     torch.testing.assert_close(pa, pb)
 
 
-def test_paper_training_runs_and_resumes_exactly_on_the_device_path(tmp_path):
-    from sparsewalk.train.trainer import make_trainer
-
+def test_paper_training_runs_and_resumes_exactly_on_the_device_path(tmp_path, resume_check):
     base = _device_path_cfg("warp")
     cfg = dataclasses.replace(base, train=dataclasses.replace(base.train, run_dir=str(tmp_path)))
-    a = make_trainer(cfg, quiet=True)
-    assert a.device.type == "cpu" and a.env.depth.caster == "warp"
-    a.train_iteration()
-    a.save()
-    a.train_iteration()
-    straight = {k: v.clone() for k, v in a.policy.state_dict().items()}
-    a.env.close()
-    b = make_trainer(cfg, resume=True, quiet=True)
-    b.train_iteration()
-    for k, v in b.policy.state_dict().items():
-        torch.testing.assert_close(v, straight[k], rtol=0, atol=0, msg=k)
-    b.env.close()
+
+    def first(a, stats, before):
+        assert a.device.type == "cpu" and a.env.depth.caster == "warp"
+        assert math.isfinite(stats["loss/refined_l1"]) and stats["time/depth_s"] > 0
+
+    resume_check(cfg, first)
 
 
 def test_device_choices_are_clear():

@@ -284,9 +284,11 @@ class LocomotionEnv:
 
     def _read_state(self) -> RobotState:
         b, lay = self.backend, self.backend.sensors
-        qpos = b.qpos.to(torch.float32)
-        qvel = b.qvel.to(torch.float32)
-        sens = b.sensordata.to(torch.float32)
+        # copies, also where the backend's state is float32 already (Warp): a later set_state or step must not
+        # change a state that was read
+        qpos = b.qpos.to(torch.float32, copy=True)
+        qvel = b.qvel.to(torch.float32, copy=True)
+        sens = b.sensordata.to(torch.float32, copy=True)
         quat = qpos[:, 3:7]
         n = self.num_envs
         gravity = quat_rotate_inverse(quat, torch.tensor([0.0, 0.0, -1.0]).expand(n, 3))

@@ -47,6 +47,17 @@ def _slab(o: wp.vec3, inv: wp.vec3, lo: wp.vec3, hi: wp.vec3) -> float:
 
 
 @wp.func
+def _crossings(dc: float, oc: float, lo: float, cell: int, cs: float, inv: float) -> wp.vec2:
+    """Along one axis: (t of the ray's first cell-boundary crossing, t between crossings); BIG if parallel."""
+    if dc == 0.0:
+        return wp.vec2(BIG, BIG)
+    up = 0
+    if dc > 0.0:
+        up = 1
+    return wp.vec2((lo + float(cell + up) * cs - oc) * inv, cs * wp.abs(inv))
+
+
+@wp.func
 def _trace_terrain(o: wp.vec3, d: wp.vec3, tmax: float, p: int, boxes: wp.array2d(dtype=float),
                    cell_start: wp.array(dtype=int), cell_boxes: wp.array(dtype=int),
                    tile_cell0: wp.array(dtype=int), tile_box0: wp.array(dtype=int),
@@ -83,22 +94,12 @@ def _trace_terrain(o: wp.vec3, d: wp.vec3, tmax: float, p: int, boxes: wp.array2
     sy = 1
     if d[1] <= 0.0:
         sy = -1
-    nxt_x = BIG
-    dtx = BIG
-    if d[0] != 0.0:
-        up = 0
-        if d[0] > 0.0:
-            up = 1
-        nxt_x = (x0 + float(cx + up) * cs - o[0]) * inv[0]
-        dtx = cs * wp.abs(inv[0])
-    nxt_y = BIG
-    dty = BIG
-    if d[1] != 0.0:
-        up = 0
-        if d[1] > 0.0:
-            up = 1
-        nxt_y = (y0 + float(cy + up) * cs - o[1]) * inv[1]
-        dty = cs * wp.abs(inv[1])
+    cross_x = _crossings(d[0], o[0], x0, cx, cs, inv[0])
+    cross_y = _crossings(d[1], o[1], y0, cy, cs, inv[1])
+    nxt_x = cross_x[0]
+    dtx = cross_x[1]
+    nxt_y = cross_y[0]
+    dty = cross_y[1]
     while True:
         c = c0 + cy * nx + cx
         for k in range(cell_start[c], cell_start[c + 1]):
