@@ -408,8 +408,12 @@ def _train(argv: list[str]) -> int:
     distributed.init_from_env()  # under torchrun: data-parallel PPO, one env batch per rank
     trainer = make_trainer(cmd.cfg, resume=cmd.resume, quiet=cmd.quiet)
     if trainer.rank == 0:
+        env = trainer.env
+        physics = f"{cmd.cfg.sim.backend} on {getattr(env.backend, 'device', 'cpu')}"
+        caster = f"; depth caster {env.depth.caster}" if env.depth is not None else ""
         print(f"run dir: {trainer.run_dir}  iteration {trainer.iteration}/{cmd.cfg.train.max_iterations}"
-              + (f"  ranks {trainer.world_size}" if trainer.world_size > 1 else ""), file=sys.stderr)
+              + (f"  ranks {trainer.world_size}" if trainer.world_size > 1 else "")
+              + f"  physics {physics}; env and networks on {trainer.device}{caster}", file=sys.stderr)
     trainer.learn()
     if trainer.rank == 0:
         print(f"checkpoint: {trainer.run_dir / 'checkpoint.pt'}  policy: {trainer.run_dir / 'policy.pt'}")
