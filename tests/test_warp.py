@@ -246,6 +246,12 @@ def test_a_checkpoint_of_envs_on_another_device_resumes_with_fresh_envs(tmp_path
     assert int(b.env.episode_length.max()) == 0  # the envs started afresh
     b.train_iteration()
     b.env.close()
+    # --train.device may change on --resume (here 'auto' -> 'cpu', the same device: an exact resume)
+    a.save()
+    c = make_trainer(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, device="cpu")), resume=True,
+                     quiet=True)
+    assert c.iteration == 1 and int(c.env.episode_length.max()) > 0
+    c.env.close()
 
 
 def test_a_torchrun_rank_takes_its_own_gpu(monkeypatch):

@@ -84,11 +84,11 @@ class Trainer:
             path = self.run_dir / CHECKPOINT
             payload = ckpt.load(path)
             saved: Config = payload["config_obj"]
-            diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations",))
+            diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations", "train.device"))
             if diffs:
                 raise ckpt.CheckpointError(
                     f"cannot resume {path}: the requested config differs from the checkpoint's in "
-                    + "; ".join(diffs) + " (only train.max_iterations may change on --resume)"
+                    + "; ".join(diffs) + " (only train.max_iterations and train.device may change on --resume)"
                 )
         self.cfg = cfg
         self.rank, self.world_size = dist.world()
