@@ -28,6 +28,7 @@ CHECKPOINT = "checkpoint.pt"
 """Full checkpoint for ``--resume`` (policy, optimiser, normalisers, RNG and env states)."""
 POLICY = "policy.pt"
 """Slim checkpoint (policy and normalisers only) for eval, play and export."""
+CPU = torch.device("cpu")
 
 
 def build_policy(cfg: Config, env: LocomotionEnv) -> ActorCritic:
@@ -155,13 +156,13 @@ class Trainer:
             "iteration": self.iteration,
             "env_steps": self.env_steps,
             "wall_time": self.wall_time,
-            "policy": self.policy.state_dict(),
+            "policy": to_device(self.policy.state_dict(), CPU),  # checkpoints any machine can read
         }
         if full:
             local = {"gen": self.gen.get_state(), "device": self.device.type, "env": self.env.state_dict(),
                      "obs": {k: v.clone() for k, v in self.obs.items()}, "learner": self._extra_state()}
-            local = to_device(local, torch.device("cpu"))  # a checkpoint any machine can read
-            out.update(ppo=self.ppo.state_dict(), ranks=dist.gather_objects(local), world_size=self.world_size)
+            local = to_device(local, CPU)
+            out.update(ppo=to_device(self.ppo.state_dict(), CPU), ranks=dist.gather_objects(local), world_size=self.world_size)
         return out
 
     def save(self) -> Path:
