@@ -57,9 +57,7 @@ def on_device(method):
     makes live where its state does; a no-op on the CPU."""
     @functools.wraps(method)
     def wrapper(self, *args, **kwargs):
-        if self.device.type == "cpu":
-            return method(self, *args, **kwargs)
-        with self.device:
+        with device_scope(self.device):
             return method(self, *args, **kwargs)
     return wrapper
 
@@ -88,14 +86,14 @@ class LocomotionEnv:
         self.dt = cfg.sim.control_dt
         self.device = torch.device("cpu")
         # Terrain: a pool of tile models (built on the host), then the physics, which decides the device.
-        self.pool = None
+        self.pool = self.terrain_mode = None
         self.need_heightmaps = ec.policy_heightmaps or ec.privileged_heightmaps
         if ec.terrain != "flat":
             from sparsewalk.config import TERRAIN_TYPES
             from sparsewalk.terrain.generators import resolve_type
             from sparsewalk.terrain.world import TerrainPool
 
-            mode = ec.terrain if ec.terrain == "mixed" else resolve_type(ec.terrain)
+            self.terrain_mode = mode = ec.terrain if ec.terrain == "mixed" else resolve_type(ec.terrain)
             types = TERRAIN_TYPES if mode == "mixed" else (mode,)
             levels = (ec.level,) if ec.level >= 0 else tuple(range(10))
             self.pool = TerrainPool(types, ec.terrain_cfg, cfg.sim, ec.curriculum.variants, seed, levels)
@@ -108,9 +106,7 @@ class LocomotionEnv:
             self.backend.share_state()
             if self.pool is not None:
                 self.pool.to(self.device)
-            with self.device:
-                self._setup(seed)
-        else:
+        with device_scope(self.device):
             self._setup(seed)
 
     def _setup(self, seed: int) -> None:
@@ -141,10 +137,8 @@ class LocomotionEnv:
         if self.pool is not None:
             from sparsewalk.sensors.heightmap import HeightSampler
             from sparsewalk.terrain.curriculum import TerrainCurriculum
-            from sparsewalk.terrain.generators import resolve_type
 
-            mode = ec.terrain if ec.terrain == "mixed" else resolve_type(ec.terrain)
-            self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, mode, ec.level, self.gen)
+            self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, self.terrain_mode, ec.level, self.gen)
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
                                          ec.terrain_cfg.tile_width)
         self.heightmaps: torch.Tensor | None = None

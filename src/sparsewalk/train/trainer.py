@@ -162,7 +162,8 @@ class Trainer:
             local = {"gen": self.gen.get_state(), "device": self.device.type, "env": self.env.state_dict(),
                      "obs": {k: v.clone() for k, v in self.obs.items()}, "learner": self._extra_state()}
             local = to_device(local, CPU)
-            out.update(ppo=to_device(self.ppo.state_dict(), CPU), ranks=dist.gather_objects(local), world_size=self.world_size)
+            out.update(ppo=to_device(self.ppo.state_dict(), CPU), ranks=dist.gather_objects(local),
+                       world_size=self.world_size)
         return out
 
     def save(self) -> Path:
