@@ -195,6 +195,25 @@ def test_paper_training_runs_and_resumes_exactly_on_the_device_path(tmp_path, re
     resume_check(cfg, first)
 
 
+def test_training_inside_torch_device_contexts_as_on_a_gpu(tmp_path, resume_check, monkeypatch):
+    """On CUDA the env's and trainer's methods run inside ``with device:`` (torch's default device); on the CPU
+    that context is skipped. Enter it here too, so the code that makes tensors inside it runs in the tests."""
+    from sparsewalk.env import env as env_mod
+    from sparsewalk.train import trainer as trainer_mod
+
+    entered = []
+
+    def scope(device):
+        entered.append(device)
+        return device
+
+    monkeypatch.setattr(env_mod, "device_scope", scope)
+    monkeypatch.setattr(trainer_mod, "device_scope", scope)
+    base = _device_path_cfg("warp")
+    resume_check(dataclasses.replace(base, train=dataclasses.replace(base.train, run_dir=str(tmp_path))))
+    assert len(entered) > 10 and all(d == torch.device("cpu") for d in entered)
+
+
 def test_device_choices_are_clear():
     import types
 

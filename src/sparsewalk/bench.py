@@ -117,19 +117,23 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
         warp = {"warp_ms_per_image": statistics.median(runs), "warp_device": str(dev)}
     except ImportError:
         pass
-    oracle = RendererDepth(dc)
     k = min(check, num_envs)
-    mine = np.clip(cam.render(tiles[:k], qpos[:k]), dc.near, dc.far)
-    ref = [oracle.render(pool.models[t], q) for t, q in zip(tiles[:k], qpos[:k])]  # first pass sets up contexts
-    t = time.perf_counter()
-    ref = np.clip(np.stack([oracle.render(pool.models[t], q) for t, q in zip(tiles[:k], qpos[:k])]), dc.near, dc.far)
-    renderer_ms = (time.perf_counter() - t) * 1e3 / max(k, 1)
-    oracle.close()
+    agree, renderer_ms = float("nan"), float("nan")
+    if k > 0:  # check 0 skips the renderer (a machine without offscreen GL)
+        oracle = RendererDepth(dc)
+        mine = np.clip(cam.render(tiles[:k], qpos[:k]), dc.near, dc.far)
+        ref = [oracle.render(pool.models[t], q) for t, q in zip(tiles[:k], qpos[:k])]  # sets up the contexts
+        t = time.perf_counter()
+        ref = np.clip(np.stack([oracle.render(pool.models[t], q) for t, q in zip(tiles[:k], qpos[:k])]), dc.near,
+                      dc.far)
+        renderer_ms = (time.perf_counter() - t) * 1e3 / k
+        oracle.close()
+        agree = float((np.abs(mine - ref) <= 0.01).mean())
     period = round(1.0 / (dc.rate_hz * cfg.sim.control_dt))
     ms = statistics.median(legs)
     return {"ms_per_image": ms, "ms_per_image_no_robot": statistics.median(no_legs), "runs": legs,
             "runs_no_robot": no_legs, "frame_period_steps": period, "ms_per_env_step": ms / period,
-            "ms_per_control_step": ms * num_envs / period, "agree_1cm": float((np.abs(mine - ref) <= 0.01).mean()),
+            "ms_per_control_step": ms * num_envs / period, "agree_1cm": agree,
             "checked_images": k, "pixels": dc.height * dc.width, "renderer_ms_per_image": renderer_ms, **warp}
 
 

@@ -384,7 +384,7 @@ class BenchDepthCommand:
     repeats: int = 5
     """Timed runs; medians are reported."""
     check: int = 60
-    """Images compared with mujoco.Renderer depth."""
+    """Images compared with mujoco.Renderer depth; 0 skips the renderer (agree_1cm=nan)."""
     threads: int = 0
     """Ray-casting (numba) and torch threads; 0 uses every core."""
 
@@ -619,8 +619,9 @@ def _bench_depth(argv: list[str]) -> int:
     print(f"at {dc.rate_hz:g} Hz (a frame every {r['frame_period_steps']} control steps): "
           f"{r['ms_per_env_step']:.3f} ms per env control step, {r['ms_per_control_step']:.1f} ms per control step "
           f"of {cmd.num_envs} envs")
-    print(f"agreement with mujoco.Renderer: {r['checked_images']} images, {r['pixels']} px each; the renderer "
-          f"({os.environ.get('MUJOCO_GL')}) takes {r['renderer_ms_per_image']:.3f} ms per image, one at a time")
+    if r["checked_images"]:
+        print(f"agreement with mujoco.Renderer: {r['checked_images']} images, {r['pixels']} px each; the renderer "
+              f"({os.environ.get('MUJOCO_GL')}) takes {r['renderer_ms_per_image']:.3f} ms per image, one at a time")
     if "warp_ms_per_image" in r:
         print(f"the Warp kernel (--env.depth.caster warp) on {r['warp_device']}: {r['warp_ms_per_image']:.3f} ms per "
               "image")
