@@ -87,3 +87,29 @@ def resume_check():
         b.env.close()
 
     return check
+
+
+@pytest.fixture
+def caster_case():
+    """``make(n)``: a clean depth config, a camera over one tile of every type at levels 2 and 7, and ``n``
+    random poses on them with random joint angles (legs swing into view); returns (cfg, camera, tiles, qpos,
+    rng), the rng for any further draws. For holding the Warp caster to the numba one."""
+
+    def make(n: int):
+        import numpy as np
+
+        from sparsewalk.config import TERRAIN_TYPES, DepthConfig, SimConfig, TerrainConfig
+        from sparsewalk.robots import lite3
+        from sparsewalk.sensors.depth import DepthCamera, sample_poses
+        from sparsewalk.terrain.world import TerrainPool
+
+        clean = DepthConfig(noise=False)
+        pool = TerrainPool(tuple(TERRAIN_TYPES), TerrainConfig(), SimConfig(), 1, seed=0, levels=(2, 7))
+        cam = DepthCamera(clean, pool.layouts, pool.models[0])
+        rng = np.random.default_rng(0)
+        tiles = rng.integers(0, len(pool.layouts), n)
+        joints = (np.asarray(lite3.JOINT_LOWER), np.asarray(lite3.JOINT_UPPER))
+        qpos = sample_poses(pool.layouts, tiles, rng, pool.models[0].nq, joints)
+        return clean, cam, tiles, qpos, rng
+
+    return make

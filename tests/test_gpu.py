@@ -24,19 +24,8 @@ def _gpu_cfg(num_envs: int = 32):
         train=dataclasses.replace(cfg.train, max_iterations=2, save_interval=1))
 
 
-def test_warp_caster_on_cuda_matches_numba():
-    from sparsewalk.config import TERRAIN_TYPES, DepthConfig, SimConfig, TerrainConfig
-    from sparsewalk.robots import lite3
-    from sparsewalk.sensors.depth import DepthCamera, sample_poses
-    from sparsewalk.terrain.world import TerrainPool
-
-    clean = DepthConfig(noise=False)
-    pool = TerrainPool(tuple(TERRAIN_TYPES), TerrainConfig(), SimConfig(), 1, seed=0, levels=(2, 7))
-    cam = DepthCamera(clean, pool.layouts, pool.models[0])
-    rng = np.random.default_rng(0)
-    tiles = rng.integers(0, len(pool.layouts), 256)
-    joints = (np.asarray(lite3.JOINT_LOWER), np.asarray(lite3.JOINT_UPPER))
-    qpos = sample_poses(pool.layouts, tiles, rng, pool.models[0].nq, joints)
+def test_warp_caster_on_cuda_matches_numba(caster_case):
+    clean, cam, tiles, qpos, _ = caster_case(256)
     ref = np.clip(cam.render(tiles, qpos), clean.near, clean.far)
     out = cam.render_torch(torch.from_numpy(tiles).cuda(), torch.from_numpy(qpos).cuda())
     assert out.is_cuda

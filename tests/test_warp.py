@@ -122,20 +122,10 @@ def test_missing_extra_and_missing_gpu_are_clear(monkeypatch):
 
 
 # -- the device path (--train.device, --env.depth.caster warp), exercised on Warp's CPU device ---------------
-def test_warp_ray_caster_matches_the_numba_one_on_every_terrain():
+def test_warp_ray_caster_matches_the_numba_one_on_every_terrain(caster_case):
     import numpy as np
 
-    from sparsewalk.config import TERRAIN_TYPES, DepthConfig
-    from sparsewalk.sensors.depth import DepthCamera, sample_poses
-    from sparsewalk.terrain.world import TerrainPool
-
-    clean = DepthConfig(noise=False)
-    pool = TerrainPool(tuple(TERRAIN_TYPES), TerrainConfig(), SimConfig(), 1, seed=0, levels=(2, 7))
-    cam = DepthCamera(clean, pool.layouts, pool.models[0])
-    rng = np.random.default_rng(0)
-    tiles = rng.integers(0, len(pool.layouts), 48)
-    joints = (np.asarray(lite3.JOINT_LOWER), np.asarray(lite3.JOINT_UPPER))  # legs swing into view
-    qpos = sample_poses(pool.layouts, tiles, rng, pool.models[0].nq, joints)
+    clean, cam, tiles, qpos, rng = caster_case(48)
     jitter = torch.from_numpy(rng.uniform(-0.01, 0.01, (48, 4)))
     ref = cam.render(tiles, qpos, jitter.numpy())
     mine = cam.render_torch(torch.from_numpy(tiles), torch.from_numpy(qpos), jitter).numpy()

@@ -8,7 +8,7 @@ import time
 
 import torch
 
-from sparsewalk.config import Config
+from sparsewalk.config import Config, ConfigError
 from sparsewalk.env import LocomotionEnv
 from sparsewalk.robots import lite3
 
@@ -75,6 +75,13 @@ def with_num_envs(cfg: Config, num_envs: int) -> Config:
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=num_envs))
 
 
+def _ms_per_image(render, n: int) -> float:
+    """Wall ms of one ``render()`` call of ``n`` images, per image."""
+    t = time.perf_counter()
+    render()
+    return (time.perf_counter() - t) * 1e3 / n
+
+
 def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, seed: int = 0) -> dict:
     """Ray-cast depth for ``num_envs`` robots on random tiles of every type (the env's pool):
     median ms per image, with and without the robot's own geoms, and the share of pixels within 1 cm of
@@ -95,27 +102,17 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
     cam.render(tiles[:4], qpos[:4])  # compile / load the kernels
     legs, no_legs = [], []
     bare = DepthCamera(dc, pool.layouts, pool.models[0], include_robot=False)
-    for _ in range(repeats):
-        t = time.perf_counter()
-        cam.render(tiles, qpos)
-        legs.append((time.perf_counter() - t) * 1e3 / num_envs)
-        t = time.perf_counter()
-        bare.render(tiles, qpos)
-        no_legs.append((time.perf_counter() - t) * 1e3 / num_envs)
+    for _ in range(repeats):  # alternated, so that host noise hits both alike
+        legs.append(_ms_per_image(lambda: cam.render(tiles, qpos), num_envs))
+        no_legs.append(_ms_per_image(lambda: bare.render(tiles, qpos), num_envs))
     warp = {}
     try:  # the Warp kernel of the same caster, on the GPU when there is one (else Warp's CPU device)
-        import warp  # noqa: F401
-
         dev = torch.device("cuda" if torch.cuda.is_available() else "cpu")
         tt, qt = torch.from_numpy(tiles).to(dev), torch.from_numpy(qpos).to(dev)
         cam.render_torch(tt[:4], qt[:4])  # compile / load the kernel
-        runs = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            cam.render_torch(tt, qt)
-            runs.append((time.perf_counter() - t) * 1e3 / num_envs)
+        runs = [_ms_per_image(lambda: cam.render_torch(tt, qt), num_envs) for _ in range(repeats)]
         warp = {"warp_ms_per_image": statistics.median(runs), "warp_device": str(dev)}
-    except ImportError:
+    except ConfigError:  # no gpu extra: numba only
         pass
     k = min(check, num_envs)
     agree, renderer_ms = float("nan"), float("nan")

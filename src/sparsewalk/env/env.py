@@ -110,7 +110,7 @@ class LocomotionEnv:
             self._setup(seed)
 
     def _setup(self, seed: int) -> None:
-        cfg, ec, n = self.cfg, self.cfg.env, self.num_envs
+        ec, n = self.cfg.env, self.num_envs
         self.gen = torch.Generator(self.device).manual_seed(seed)
         self.max_episode_steps = int(round(ec.termination.episode_s / self.dt))
         self.resample_steps = max(1, int(round(ec.commands.resample_s / self.dt)))
@@ -148,10 +148,9 @@ class LocomotionEnv:
 
             caster = self.depth_caster()
             camera = DepthCamera(ec.depth, self.pool.layouts, self.pool.models[0])
-            poses = None
-            if caster == "warp" and hasattr(self.backend, "geom_poses") and not self.backend.host_state:
-                def poses(ids, b=self.backend, g=camera.geom_ids):
-                    return b.geom_poses(ids, g)
+            b = self.backend  # robot poses from the physics' own kinematics where the env shares its state
+            own_poses = caster == "warp" and hasattr(b, "geom_poses") and not b.host_state
+            poses = functools.partial(b.geom_poses, geom_ids=camera.geom_ids) if own_poses else None
             self.depth = DepthStream(ec.depth, camera, n, self.dt, self.gen, caster, poses)
 
         self.actions = torch.zeros(n, 12)

@@ -50,34 +50,28 @@ def pixel_directions(cfg: DepthConfig) -> np.ndarray:
     return np.stack([u, v, -np.ones_like(u)], -1).reshape(-1, 3).astype(np.float64)
 
 
-def mount_rotation(pitch_rad: np.ndarray | float) -> np.ndarray:
-    """(..., 3, 3) torso-from-camera rotation: camera -z along the torso's +x, pitched down by ``pitch_rad``."""
-    p = np.asarray(pitch_rad, dtype=np.float64)
-    s, c = np.sin(p), np.cos(p)
-    z, o = np.zeros_like(p), np.ones_like(p)
+def mount_rotation(pitch_rad):
+    """(..., 3, 3) torso-from-camera rotation: camera -z along the torso's +x, pitched down by ``pitch_rad``
+    (numpy, float64; or a torch tensor, in its own dtype and device)."""
+    xp = torch if torch.is_tensor(pitch_rad) else np
+    p = pitch_rad if xp is torch else np.asarray(pitch_rad, dtype=np.float64)
+    s, c = xp.sin(p), xp.cos(p)
+    z, o = xp.zeros_like(p), xp.ones_like(p)
     # columns: camera x (right) = -y_body; camera y (up); camera z (backwards)
-    return np.stack([np.stack([z, s, -c], -1), np.stack([-o, z, z], -1), np.stack([z, c, s], -1)], -2)
+    return xp.stack([xp.stack([z, s, -c], -1), xp.stack([-o, z, z], -1), xp.stack([z, c, s], -1)], -2)
 
 
-def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """(..., 4) wxyz -> (..., 3, 3)."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+def quat_to_mat(q):
+    """(..., 4) wxyz -> (..., 3, 3), numpy or torch."""
+    if torch.is_tensor(q):
+        xp, q = torch, q / q.norm(dim=-1, keepdim=True)
+    else:
+        xp, q = np, q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def torch_quat_to_mat(q: torch.Tensor) -> torch.Tensor:
-    """:func:`quat_to_mat` in torch."""
-    q = q / q.norm(dim=-1, keepdim=True)
-    w, x, y, z = q.unbind(-1)
-    return torch.stack([
-        torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        torch.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        torch.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    return xp.stack([
+        xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], -2)
 
 
@@ -206,33 +200,27 @@ class DepthCamera:
     def camera_poses_torch(self, qpos: torch.Tensor, jitter: torch.Tensor | None = None):
         """:meth:`camera_poses` in torch on ``qpos``'s device (float32)."""
         q = qpos.float()
-        R_t = torch_quat_to_mat(q[:, 3:7])
+        R_t = quat_to_mat(q[:, 3:7])
         mount = torch.as_tensor(self.mount, dtype=torch.float32, device=q.device).expand(len(q), 3)
         pitch = torch.full((len(q),), math.radians(self.cfg.mount_pitch_deg), device=q.device)
         if jitter is not None:
             mount = mount + jitter[:, :3].float()
             pitch = pitch + jitter[:, 3].float()
-        s, c = torch.sin(pitch), torch.cos(pitch)
-        z, o = torch.zeros_like(pitch), torch.ones_like(pitch)
-        mount_rot = torch.stack([torch.stack([z, s, -c], -1), torch.stack([-o, z, z], -1),
-                                 torch.stack([z, c, s], -1)], -2)  # as mount_rotation()
-        return q[:, :3] + (R_t @ mount[..., None])[..., 0], R_t @ mount_rot
+        return q[:, :3] + (R_t @ mount[..., None])[..., 0], R_t @ mount_rotation(pitch)
 
     def render_torch(self, tiles: torch.Tensor, qpos: torch.Tensor, jitter: torch.Tensor | None = None,
                      geom_poses=None) -> torch.Tensor:
         """:meth:`render` with the Warp kernel on ``qpos``'s device (CUDA, or Warp's CPU device): (K, H, W)
         float32 torch. ``geom_poses``: the robot geoms' world positions (K, G, 3) and rotations (K, G, 3, 3)
         when the caller has them (the Warp backend's kinematics); else forward kinematics on the host."""
-        import warp as wp
-
-        from sparsewalk.sensors._depth_warp import WarpCaster
+        from sparsewalk.sim.mujoco_warp import _import_warp
 
         dev = qpos.device
         key = str(dev)
         if key not in self._casters:
-            from sparsewalk.sim.mujoco_warp import quiet_warp
+            wp, _ = _import_warp("--env.depth.caster warp")  # a clear error without the gpu extra
+            from sparsewalk.sensors._depth_warp import WarpCaster
 
-            quiet_warp(wp)
             wp.init()
             self._casters[key] = WarpCaster(self.rays, self.dirs, self.gtypes, self.gsize, self.gradius, self.tmax,
                                             wp.device_from_torch(dev))

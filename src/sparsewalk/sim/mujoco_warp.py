@@ -12,8 +12,6 @@ gains, so moving an env to another tile writes a few rows instead of recompiling
 
 from __future__ import annotations
 
-import os
-
 import mujoco
 import torch
 
@@ -21,6 +19,8 @@ from sparsewalk.config import ConfigError, SimConfig
 from sparsewalk.robots import lite3
 from sparsewalk.sim.mujoco_cpu import load_model, sensor_layout
 
+TILE_FIELDS = ("geom_pos", "geom_size", "geom_aabb", "geom_rbound")
+"""The model fields that differ between terrain tiles (written per world by :meth:`MujocoWarpBackend.set_models`)."""
 BATCHED = ("geom_pos", "geom_size", "geom_aabb", "geom_rbound", "geom_friction", "body_mass", "body_ipos",
            "actuator_gainprm", "actuator_biasprm")
 
@@ -48,7 +48,9 @@ def pick_device(cfg: SimConfig, wp) -> str:
         return "cpu"
     count = wp.get_cuda_device_count()
     if count > 0:  # one GPU per torchrun rank
-        return f"cuda:{int(os.environ.get('LOCAL_RANK', '0')) % count}"
+        from sparsewalk.train.distributed import local_rank
+
+        return f"cuda:{local_rank() % count}"
     if cfg.warp_device == "cuda":
         raise ConfigError("--sim.warp-device cuda: no CUDA device found; allowed 'auto' (falls back to Warp's "
                           "CPU device when --sim.warp-cpu-fallback) or 'cpu'")
@@ -84,8 +86,7 @@ class MujocoWarpBackend:
         self._sens = t(d.sensordata)
         self._warm = t(d.qacc_warmstart)
         self._time = t(d.time)
-        self._geom = {k: t(getattr(mw, k)) for k in ("geom_pos", "geom_size", "geom_aabb", "geom_rbound",
-                                                        "geom_friction")}
+        self._geom = {k: t(getattr(mw, k)) for k in (*TILE_FIELDS, "geom_friction")}
         self._body_mass, self._body_ipos = t(mw.body_mass), t(mw.body_ipos)
         self._gain, self._bias = t(mw.actuator_gainprm), t(mw.actuator_biasprm)
         self._torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, lite3.TORSO_BODY)
@@ -95,6 +96,8 @@ class MujocoWarpBackend:
         self._graph = None
         self._tile_geoms: dict[int, tuple] = {}
         self._kinematics_fresh = False
+        self._geom_key: tuple[int, ...] | None = None  # the geoms geom_poses() selects, and their index tensor
+        self._geom_sel: torch.Tensor | None = None
         self.host_state = self.device != "cpu"
         """The state properties are host copies (True on a GPU until :meth:`share_state`)."""
         self._refresh()
@@ -140,7 +143,7 @@ class MujocoWarpBackend:
                 self.wp.synchronize_device()
             self._kinematics_fresh = True
         key = tuple(int(g) for g in geom_ids)
-        if getattr(self, "_geom_key", None) != key:
+        if self._geom_key != key:
             self._geom_key, self._geom_sel = key, torch.as_tensor(key, dtype=torch.long, device=self._qpos.device)
         ids = env_ids.to(self._qpos.device)
         xpos = self.wp.to_torch(self.dw.geom_xpos)[ids][:, self._geom_sel]
@@ -187,7 +190,7 @@ class MujocoWarpBackend:
             v = v.detach().to(self._qpos.device)
             if key == "friction":
                 self._friction[ids] = v.to(self._friction)
-                self._geom["geom_friction"][ids, :, 0] = v.to(self._geom["geom_friction"]).unsqueeze(-1)
+                self._write_friction(ids)
             elif key == "added_mass":
                 self._body_mass[ids, self._torso] = (self._nominal_mass + v).to(self._body_mass)
             elif key == "com_offset":
@@ -214,9 +217,13 @@ class MujocoWarpBackend:
                                  "tile must be padded to the same geom count")
             ids = torch.tensor(rows, device=self._qpos.device)
             g = self._geom
-            for name, value in zip(("geom_pos", "geom_size", "geom_aabb", "geom_rbound"), self._tile_rows(model)):
+            for name, value in zip(TILE_FIELDS, self._tile_rows(model)):
                 g[name][ids] = value
-            g["geom_friction"][ids, :, 0] = self._friction[ids].to(g["geom_friction"]).unsqueeze(-1)
+            self._write_friction(ids)
+
+    def _write_friction(self, ids) -> None:
+        """Every geom of worlds ``ids`` (a tensor or a slice) gets its env's sliding friction."""
+        self._geom["geom_friction"][ids, :, 0] = self._friction[ids].to(self._geom["geom_friction"]).unsqueeze(-1)
 
     def _tile_rows(self, model) -> tuple:
         """A tile model's geom positions, sizes, bounding boxes and radii on the device (cached per model)."""
@@ -224,9 +231,9 @@ class MujocoWarpBackend:
         if key not in self._tile_geoms:
             g = self._geom
             arrays = (model.geom_pos, model.geom_size, model.geom_aabb.reshape(-1, 2, 3), model.geom_rbound)
-            self._tile_geoms[key] = (model, tuple(
+            self._tile_geoms[key] = (model, tuple(  # the model is kept so that its id is not reused
                 torch.as_tensor(a, dtype=g[name].dtype, device=self._qpos.device)
-                for name, a in zip(("geom_pos", "geom_size", "geom_aabb", "geom_rbound"), arrays)))
+                for name, a in zip(TILE_FIELDS, arrays)))
         return self._tile_geoms[key][1]
 
     def state_dict(self) -> dict:
@@ -241,7 +248,7 @@ class MujocoWarpBackend:
         self._warm.copy_(st["warm"])
         self._refresh()
         self._friction = st["friction"].to(self._friction).clone()
-        self._geom["geom_friction"][:, :, 0] = self._friction.to(self._geom["geom_friction"]).unsqueeze(-1)
+        self._write_friction(slice(None))
         for name, dst in (("body_mass", self._body_mass), ("body_ipos", self._body_ipos), ("gain", self._gain),
                           ("bias", self._bias)):
             dst.copy_(st[name])

@@ -21,6 +21,11 @@ def world() -> tuple[int, int]:
     return 0, 1
 
 
+def local_rank() -> int:
+    """This process's rank on its machine (torchrun's LOCAL_RANK; 0 when not distributed): its GPU index."""
+    return int(os.environ.get("LOCAL_RANK", "0"))
+
+
 def is_main() -> bool:
     return world()[0] == 0
 
@@ -32,7 +37,7 @@ def init_from_env(backend: str | None = None) -> bool:
     if not dist.is_initialized():
         backend = backend or ("nccl" if torch.cuda.is_available() else "gloo")
         if backend == "nccl":  # one GPU per rank, the same one MuJoCo Warp picks (sim.mujoco_warp.pick_device)
-            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")) % torch.cuda.device_count())
+            torch.cuda.set_device(local_rank() % torch.cuda.device_count())
         dist.init_process_group(backend)
     return True
 
