@@ -36,13 +36,13 @@ else
 fi
 echo "GPU tests / warm-up done at ${SECONDS} s"
 env_out=$(timeout 120 python -m sparsewalk bench env --preset proposed --terrain mixed --num-envs "$N" --backend warp \
-  --steps 30 --repeats 3 | tee /dev/stderr | tail -1)
+  --steps 30 --repeats 3 | tee -a /dev/stderr | tail -1)
 timeout 45 python -m sparsewalk bench depth --num-envs "$N" --repeats 3 --check 0 | grep -E "ms per image|Warp|ms_per" || true
 mem_log=$(mktemp)  # GPU memory in use, sampled every 0.5 s during the training burst
 nvidia-smi --query-gpu=memory.used --format=csv,noheader,nounits -lms 500 > "$mem_log" 2>/dev/null &
 sampler=$!
 train_out=$(timeout 200 python -m sparsewalk bench train --preset proposed --num-envs "$N" --backend warp --iterations 1 \
-  --joint-minibatches 1 | tee /dev/stderr | tail -1)
+  --joint-minibatches 1 | tee -a /dev/stderr | tail -1)
 kill "$sampler" 2>/dev/null
 peak=$(sort -n "$mem_log" | tail -1)
 echo "peak GPU memory in use during the training burst: ${peak:-n/a} MiB"
