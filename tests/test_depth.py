@@ -128,8 +128,8 @@ def test_noise_scale_goes_from_clean_frames_to_heavier_noise_per_episode():
     twice = add_noise(step, cfg, torch.Generator().manual_seed(0), torch.full((6,), 2.0))
     assert (twice == 0).sum() > 1.5 * (one == 0).sum()
     side = (slice(None), slice(None), slice(0, 25))  # away from the step: Gaussian noise alone
-    assert (twice - step)[side][twice[side] > 0].std() == pytest.approx(2 * (one - step)[side][one[side] > 0].std(),
-                                                                       rel=0.1)
+    sd_twice = (twice - step)[side][twice[side] > 0].std().item()  # floats: pytest 9.2's approx rejects 0-d tensors
+    assert sd_twice == pytest.approx(2 * (one - step)[side][one[side] > 0].std().item(), rel=0.1)
     # drawn per episode only when the range is not (1, 1)
     n = 100
     wide = DepthConfig(height=8, width=8, noise_scale=(0.0, 1.5))
