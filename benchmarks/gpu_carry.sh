@@ -8,7 +8,8 @@
 #   bash benchmarks/gpu_carry.sh            # here, with network: writes .gpu_carry/site.tar.xz.part??
 #   then one device call per part, each carrying only that part (the parts already there stay):
 #     carry [".gpu_carry/site.tar.xz.partaa"], command "ls .gpu_carry"   ... and so on, within 30 s of each other
-#   and with the last part: command "bash benchmarks/gpu_check.sh" (it unpacks the parts into /tmp/gpu_site).
+#   and with the last part: command "bash benchmarks/gpu_check.sh 2>&1 | tee -a $OUT/gpu_check.log" (it unpacks the
+#   parts into /tmp/gpu_site; timeout_s 600: the check keeps to its 540 s deadline).
 #
 # PYVER (default 3.12, the device image's Python) can be set. Each part is as large as the repository leaves
 # room for (64 MiB less what travels anyway, less 1 MiB), unless PART_MB is set.

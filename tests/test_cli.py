@@ -124,3 +124,17 @@ def test_bench_env_prints_the_figures_line(capsys):
     fields = dict(kv.split("=") for kv in last.split())
     assert set(fields) == {"env_steps_per_s", "physics_steps_per_s", "ratio"}
     assert float(fields["env_steps_per_s"]) > 0 and float(fields["ratio"]) > 0
+
+
+def test_bench_train_prints_each_iteration_as_it_ends_then_the_figures_line(capsys):
+    code, out, _ = run(["bench", "train", "--preset", "flat_blind", "--num-envs", "4", "--iterations", "2",
+                        "--threads", "1"], capsys)
+    assert code == 0
+    lines = out.strip().splitlines()
+    per_iteration = [ln for ln in lines if ln.startswith("iteration ") and "/3" in ln]
+    assert [ln.split(":")[0] for ln in per_iteration] == ["iteration 1/3 (warm-up)", "iteration 2/3", "iteration 3/3"]
+    assert all("env steps/s" in ln and "mean step reward" in ln for ln in per_iteration)
+    rewards = lines[-2].split(":")[1].split()
+    assert len(rewards) == 3  # the warm-up's and the two timed iterations'
+    key, value = lines[-1].split("=")
+    assert key == "train_env_steps_per_s" and float(value) > 0

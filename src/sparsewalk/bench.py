@@ -134,9 +134,10 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
             "checked_images": k, "pixels": dc.height * dc.width, "renderer_ms_per_image": renderer_ms, **warp}
 
 
-def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
+def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1, progress=None) -> dict:
     """Median timings of whole training iterations (collection plus update) of ``cfg``, after ``warmup``
-    iterations; with the collection split into env stepping (of which depth rendering) and the policy."""
+    iterations; with the collection split into env stepping (of which depth rendering) and the policy.
+    ``progress(k, stats)`` is called after each iteration ``k`` (0 = the first warm-up)."""
     import tempfile
 
     from sparsewalk.train.trainer import make_trainer
@@ -149,6 +150,8 @@ def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1) -> dict:
         for k in range(warmup + iterations):
             stats = tr.train_iteration()
             rewards.append(stats["collect/step_reward"])
+            if progress is not None:
+                progress(k, stats)
             if k >= warmup:
                 runs.append(stats)
         tr.env.close()

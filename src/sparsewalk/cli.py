@@ -674,7 +674,14 @@ def _bench_train(argv: list[str]) -> int:
     if cmd.joint_minibatches is not None:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, joint_minibatches=cmd.joint_minibatches))
     set_threads(cmd.threads)
-    r = bench_train(cfg, iterations=cmd.iterations)
+    n = cfg.ppo.num_steps * cfg.env.num_envs
+
+    def progress(k: int, stats: dict) -> None:  # one line per iteration as it ends: a run cut short still tells
+        s = stats["time/collect_s"] + stats["time/update_s"]
+        print(f"iteration {k + 1}/{cmd.iterations + 1}{' (warm-up)' if k == 0 else ''}: {s:.2f} s, "
+              f"{n / s:.0f} env steps/s, mean step reward {stats['collect/step_reward']:.4f}", flush=True)
+
+    r = bench_train(cfg, iterations=cmd.iterations, progress=progress)
     it = r["collect_s"] + r["update_s"]
     joint = (f"; joint steps per update {cfg.model.joint_minibatches or cfg.ppo.epochs * cfg.ppo.minibatches} of "
              f"{cfg.ppo.epochs * cfg.ppo.minibatches}" if cfg.model.kind == "paper" else "")
