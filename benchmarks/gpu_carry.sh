@@ -11,12 +11,18 @@
 #   and with the last part: command "bash benchmarks/gpu_check.sh 2>&1 | tee -a $OUT/gpu_check.log" (it unpacks the
 #   parts into /tmp/gpu_site; timeout_s 600: the check keeps to its 540 s deadline).
 #
+# The published checkpoints (checkpoints/, 28 MB) travel with every call but the check does not read them: moved
+# out of the tree for the device calls (mv checkpoints /tmp/; then back), they leave room for 2 parts instead of
+# 4, so fewer calls to make within 30 s of each other. Run this script with them moved, so that the parts are
+# sized to what travels then.
+#
 # PYVER (default 3.12, the device image's Python) can be set. Each part is as large as the repository leaves
 # room for (64 MiB less what travels anyway, less 1 MiB), unless PART_MB is set.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYVER=${PYVER:-3.12}
-travels=$( (git ls-files -z; git ls-files -z --others --exclude-standard) | du --files0-from=- -cb | tail -1 | cut -f1)
+travels=$( (git ls-files -z; git ls-files -z --others --exclude-standard) | python -c "import os, sys
+print(sum(os.path.getsize(p) for p in sys.stdin.buffer.read().decode().split(chr(0)) if os.path.isfile(p)))")
 PART_MB=${PART_MB:-$(( (64 * 1048576 - travels) / 1048576 - 1 ))}
 echo "the repository sends ${travels} bytes a call: parts of ${PART_MB} MiB"
 tmp=$(mktemp -d)
