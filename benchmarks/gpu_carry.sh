@@ -9,7 +9,8 @@
 #   then one device call per part, each carrying only that part (the parts already there stay):
 #     carry [".gpu_carry/site.tar.xz.partaa"], command "ls .gpu_carry"   ... and so on, within 30 s of each other
 #   and with the last part: command "bash benchmarks/gpu_check.sh 2>&1 | tee -a $OUT/gpu_check.log" (it unpacks the
-#   parts into /tmp/gpu_site; timeout_s 600: the check keeps to its 540 s deadline).
+#   parts into /tmp/gpu_site; timeout_s 600: the check keeps to its 540 s deadline). Where the device time left
+#   (the reply's lease.budget_left_s) is under 600 s, start the command with GPU_CHECK_DEADLINE=<left - 60>.
 #
 # The published checkpoints (checkpoints/, 28 MB) travel with every call but the check does not read them: moved
 # out of the tree for the device calls (mv checkpoints /tmp/; then back), they leave room for 2 parts instead of
