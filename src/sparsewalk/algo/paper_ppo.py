@@ -23,7 +23,6 @@ from sparsewalk.config import ModelConfig, PPOConfig
 from sparsewalk.env.observations import PRIVILEGED_DIM, PROPRIO_DIM
 from sparsewalk.models.paper import HB, PaperPolicy
 from sparsewalk.sensors.heightmap import BODY_SHAPE
-from sparsewalk.train.distributed import average_gradients
 
 HB_SLICE = slice(PROPRIO_DIM + PRIVILEGED_DIM, PROPRIO_DIM + PRIVILEGED_DIM + HB)
 """Where H^b sits in the critic input [o_t, v, contacts, H^b, H^f]."""
@@ -239,15 +238,6 @@ class PaperPPO(PPO):
         base = self.cfg.value_coef * L["value"] if self.distill else L["ppo"]
         L["total"] = base + sum(aux) + self.model.kl_weight * L["kl"]
         return L
-
-    def _step(self, total: torch.Tensor) -> None:
-        """One Adam step on ``total`` (gradients averaged across ranks, clipped); parameters without a gradient
-        are left alone."""
-        self.optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        average_gradients(self.policy)
-        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.max_grad_norm)
-        self.optimizer.step()
 
     def update(self, st: SequenceStorage, gen: torch.Generator) -> dict[str, float]:
         cfg = self.cfg

@@ -51,6 +51,19 @@ class PPO:
         self.learning_rate = cfg.learning_rate
         self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
 
+    def _step(self, total: torch.Tensor) -> None:
+        """One Adam step on ``total`` (gradients averaged across ranks, clipped); parameters without a gradient
+        are left alone. The step runs with the CPU as torch's default device: Adam keeps its step counts on
+        the host (unless fused or capturable) but torch < 2.13 makes them on the default device, which is the
+        GPU inside the trainer's device scope, and then every parameter's bias correction reads one back
+        (``item()``), a GPU sync per parameter and step."""
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        average_gradients(self.policy)
+        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.max_grad_norm)
+        with torch.device("cpu"):
+            self.optimizer.step()
+
     def update(self, storage: RolloutStorage, gen: torch.Generator) -> dict[str, float]:
         cfg = self.cfg
         stats = {"loss/surrogate": 0.0, "loss/value": 0.0, "loss/entropy": 0.0, "ppo/kl": 0.0}
@@ -70,11 +83,7 @@ class PPO:
                       / (2 * sigma.square()) - 0.5).sum(-1).mean()
             self.adapt_learning_rate(kl)
 
-            self.optimizer.zero_grad()
-            loss.total.backward()
-            average_gradients(self.policy)
-            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
-            self.optimizer.step()
+            self._step(loss.total)
             stats["loss/surrogate"] += loss.surrogate.item()
             stats["loss/value"] += loss.value.item()
             stats["loss/entropy"] += loss.entropy.item()
