@@ -45,18 +45,18 @@ stage() {  # stage NAME MAX_S CMD...: runs CMD under limit MAX_S and says how it
   return "$rc"
 }
 bench=(python -m sparsewalk bench)
+logs=$(mktemp -d)  # each timed stage prints as it goes and keeps a copy, whose last line holds its figure
 stage "warm-up: compile Warp's kernels" 200 "${bench[@]}" env --preset proposed --terrain mixed --num-envs 8 \
   --backend warp --steps 2 --repeats 1 >/dev/null
-logs=$(mktemp -d)  # each timed stage prints as it goes and keeps a copy, whose last line holds its figure
 stage "env steps/s at $N envs" 90 "${bench[@]}" env --preset proposed --terrain mixed --num-envs "$N" \
   --backend warp --steps 30 --repeats 3 | tee "$logs/env"
-mem_log=$(mktemp)  # GPU memory in use, sampled every 0.5 s during the training burst
-nvidia-smi --query-gpu=memory.used --format=csv,noheader,nounits -lms 500 > "$mem_log" 2>/dev/null &
+# GPU memory in use, sampled every 0.5 s during the training burst
+nvidia-smi --query-gpu=memory.used --format=csv,noheader,nounits -lms 500 > "$logs/mem" 2>/dev/null &
 sampler=$!
 stage "training burst at $N envs" 200 "${bench[@]}" train --preset proposed --num-envs "$N" \
   --backend warp --iterations 3 --joint-minibatches 1 | tee "$logs/train"
 kill "$sampler" 2>/dev/null
-peak=$(sort -n "$mem_log" | tail -1)
+peak=$(sort -n "$logs/mem" | tail -1)
 echo "peak GPU memory in use during the training burst: ${peak:-n/a} MiB"
 stage "depth ray caster, $N images" 45 "${bench[@]}" depth --num-envs "$N" --repeats 3 --check 0 |
   grep -E "ms per image|Warp|ms_per" || true

@@ -137,7 +137,8 @@ def bench_depth(cfg: Config, num_envs: int, repeats: int = 5, check: int = 60, s
 def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1, progress=None) -> dict:
     """Median timings of whole training iterations (collection plus update) of ``cfg``, after ``warmup``
     iterations; with the collection split into env stepping (of which depth rendering) and the policy.
-    ``progress(k, stats)`` is called after each iteration ``k`` (0 = the first warm-up)."""
+    ``progress(k, total, warm_up, stats)`` is called after each iteration ``k`` of ``total`` (from 0), with the
+    trainer's stats of that iteration."""
     import tempfile
 
     from sparsewalk.train.trainer import make_trainer
@@ -151,7 +152,7 @@ def bench_train(cfg: Config, iterations: int = 2, warmup: int = 1, progress=None
             stats = tr.train_iteration()
             rewards.append(stats["collect/step_reward"])
             if progress is not None:
-                progress(k, stats)
+                progress(k, warmup + iterations, k < warmup, stats)
             if k >= warmup:
                 runs.append(stats)
         tr.env.close()

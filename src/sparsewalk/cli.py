@@ -674,12 +674,12 @@ def _bench_train(argv: list[str]) -> int:
     if cmd.joint_minibatches is not None:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, joint_minibatches=cmd.joint_minibatches))
     set_threads(cmd.threads)
-    n = cfg.ppo.num_steps * cfg.env.num_envs
 
-    def progress(k: int, stats: dict) -> None:  # one line per iteration as it ends: a run cut short still tells
+    def progress(k: int, total: int, warm_up: bool, stats: dict) -> None:  # a run cut short still tells its trend
         s = stats["time/collect_s"] + stats["time/update_s"]
-        print(f"iteration {k + 1}/{cmd.iterations + 1}{' (warm-up)' if k == 0 else ''}: {s:.2f} s, "
-              f"{n / s:.0f} env steps/s, mean step reward {stats['collect/step_reward']:.4f}", flush=True)
+        print(f"iteration {k + 1}/{total}{' (warm-up)' if warm_up else ''}: {s:.2f} s, "
+              f"{stats['perf/env_steps_per_s']:.0f} env steps/s, mean step reward {stats['collect/step_reward']:.4f}",
+              flush=True)
 
     r = bench_train(cfg, iterations=cmd.iterations, progress=progress)
     it = r["collect_s"] + r["update_s"]
