@@ -25,13 +25,22 @@ ABLATION_DIFFS = {
 
 # HMap GT is the upper bound of Zhang et al. 2023 (the paper cites it, it is not the proposed architecture fed
 # the ground truth): proprioception + ground-truth H^b, H^f into an MLP actor, and no camera.
-ABLATION_DIFFS["hmap_gt"] = ["env.depth.enabled", "env.policy_heightmaps", "model.kind"]
+# (and the default run length: that of its published run)
+ABLATION_DIFFS["hmap_gt"] = ["env.depth.enabled", "env.policy_heightmaps", "model.kind", "train.max_iterations"]
 
 
 @pytest.mark.parametrize("name", sorted(ABLATION_DIFFS))
 def test_each_ablation_differs_from_proposed_only_in_its_name(name):
     diffs = config_diff(get_preset("proposed"), get_preset(name), ignore=("preset", "train.run_dir"))
     assert sorted(d.split(":")[0] for d in diffs) == ABLATION_DIFFS[name]
+
+
+def test_every_preset_sets_its_published_run_length():
+    from sparsewalk.config.presets import PRESETS
+
+    lengths = {name: make().train.max_iterations for name, make in PRESETS.items()}
+    assert lengths.pop("flat_blind") == 500 and lengths.pop("hmap_gt") == 400
+    assert set(lengths.values()) == {3000}  # proposed and its ablations: no single published run
 
 
 def test_table5_cnn_shapes():

@@ -10,7 +10,8 @@ from sparsewalk.config import NUM_LEVELS, TERRAIN_TYPES, ConfigError, Curriculum
 from sparsewalk.sensors.heightmap import BODY_SHAPE, HeightSampler
 from sparsewalk.terrain import generate
 from sparsewalk.terrain.curriculum import TerrainCurriculum, p_prog
-from sparsewalk.terrain.edges import edge_cells, edge_masks
+from sparsewalk.terrain.edges import (DROP_THRESHOLD, EdgeMaskError, EdgeTable, codes_from_distance,
+                                      distance_to_edges, tile_edges)
 from sparsewalk.terrain.generators import lerp
 from sparsewalk.terrain.layout import rasterize
 
@@ -66,8 +67,13 @@ def test_specified_sizes(level):
     sb = steps.boxes[steps.boxes[:, 4] < CFG.tile_width - 1e-9]
     np.testing.assert_allclose(sb[:, 3], lerp(CFG.stepping_beam_length, d))
     xs = np.unique(sb[:, 0].round(6))
-    np.testing.assert_allclose(np.diff(xs), lerp(CFG.stepping_beam_length, d) + lerp(CFG.stepping_beam_gap, d),
-                               atol=1e-5)
+    pitch = lerp(CFG.stepping_beam_length, d) + lerp(CFG.stepping_beam_gap, d)
+    nominal = CFG.start_length + (np.arange(len(xs)) + 0.5) * pitch
+    # each beam shifted along x by at most row_jitter x gap (Fig. 5's maximum randomisation), never overlapping
+    shift = lerp(CFG.row_jitter, d) * lerp(CFG.stepping_beam_gap, d)
+    assert np.all(np.abs(xs - nominal) <= shift + 1e-6)
+    assert np.all(np.diff(xs) > lerp(CFG.stepping_beam_length, d))
+    assert (level == 0) == np.allclose(xs, nominal)
     gaps = generate("gaps", level, CFG, rng)
     xs = np.sort(np.concatenate([gaps.boxes[:, 0] - gaps.boxes[:, 3] / 2, gaps.boxes[:, 0] + gaps.boxes[:, 3] / 2]))
     widths = xs[2::2] - xs[1:-1:2]
@@ -80,6 +86,8 @@ def test_hardest_levels_match_the_paper():
     steps = generate("stepping_beams", 9, CFG, np.random.default_rng(0))
     assert steps.params["beam_length"] == pytest.approx(0.15) and steps.params["gap"] == pytest.approx(0.275)
     assert steps.params["row_spacing"] == 0.0
+    assert beams.params["continuous"] and len(beams.boxes) == 3  # one beam between the two platforms
+    assert steps.params["beam_jitter"] == pytest.approx(0.48)
     gaps = generate("gaps", 9, CFG, np.random.default_rng(0))
     assert gaps.params["gap_width"] == pytest.approx(0.7)
 
@@ -131,20 +139,115 @@ def _step_grid():
     return h
 
 
-def test_edge_mask_of_a_hand_made_step():
-    h = _step_grid()
-    edges = edge_cells(h, 0.01)
-    assert edges[:, 50].all() and edges.sum() == 100  # the upper cell of the step, nothing else
-    m = edge_masks(h, 0.01)
-    row = m[40]
-    # inner mask: cells within 2.5 cm of an edge cell centre (columns 48..52); outer ring: 2.5-5 cm (45..47, 53..55)
-    assert set(np.nonzero(row == 1)[0]) == set(range(48, 53))
-    assert set(np.nonzero(row == 2)[0]) == {45, 46, 47, 53, 54, 55}
-    assert (m[:, :44] == 0).all() and (m[:, 57:] == 0).all()
-    # flat ground and a gentle slope have no edges
-    assert not edge_cells(np.zeros((10, 10), np.float32), 0.01).any()
-    ramp = np.tile(np.arange(100, dtype=np.float32) * 0.005, (10, 1))  # slope 0.5
-    assert not edge_cells(ramp, 0.01).any()
+def _box(x0, x1, y0, y1, top=0.0, bottom=-0.5):
+    return [(x0 + x1) / 2, (y0 + y1) / 2, top, x1 - x0, y1 - y0, bottom]
+
+
+def _codes(boxes, pts):
+    edges = tile_edges(np.array(boxes))
+    table = EdgeTable([edges], 2.0, 2.0, 0.02)
+    xy = torch.tensor(pts, dtype=torch.float32)[None]
+    tile = torch.zeros(1, dtype=torch.long)
+    numba_codes = table.codes(tile, xy)[0].tolist()
+    torch_codes = table.codes_torch(tile, xy)[0].tolist()
+    ref = codes_from_distance(distance_to_edges(edges, xy[0, :, 0].numpy(), xy[0, :, 1].numpy())).tolist()
+    assert numba_codes == torch_codes == ref
+    return numba_codes
+
+
+def test_edge_masks_of_a_hand_made_stone_are_exact():
+    # a 0.2 m stone from x = 0.5 to 0.7, y = -0.1 to 0.1, over a pit
+    stone = [_box(0.5, 0.7, -0.1, 0.1)]
+    # distances to the nearest side: 2.4 mm inside the 2.5 cm line, 1 mm beyond it, the ring, the centre
+    pts = [[0.5 + 0.0249, 0.0], [0.5 + 0.0251, 0.0], [0.5 + 0.0499, 0.0], [0.5 + 0.0501, 0.0], [0.6, 0.0],
+           [0.6, 0.1 - 0.001], [0.5 - 0.02, 0.0], [0.5 - 0.03, 0.0],  # a foot centred 2 cm past the edge rests on it
+           [0.5 + 0.03, -0.1 + 0.03]]  # a corner: 3 cm from both sides is the ring
+    assert _codes(stone, pts) == [1, 2, 2, 0, 0, 1, 1, 0, 2]
+
+
+def test_abutting_boxes_of_one_height_have_no_edge_between_them_and_a_step_down_has_one():
+    flat = [_box(0.0, 0.5, -0.5, 0.5), _box(0.5, 1.0, -0.5, 0.5, top=0.01)]  # 1 cm step: one surface
+    assert _codes(flat, [[0.49, 0.0], [0.51, 0.0]]) == [0, 0]
+    step = [_box(0.0, 0.5, -0.5, 0.5), _box(0.5, 1.0, -0.5, 0.5, top=0.05)]  # 5 cm step down toward -x
+    # the upper box's side is an edge; the lower box beside it has none there (the surface beside it rises)
+    assert _codes(step, [[0.51, 0.0], [0.54, 0.0], [0.49, 0.0], [0.45, 0.0]]) == [1, 2, 0, 0]
+    # a side that is only partly covered drops along the rest of it
+    part = [_box(0.0, 0.5, -0.5, 0.5), _box(0.5, 1.0, 0.0, 0.5)]
+    assert _codes(part, [[0.49, 0.3], [0.49, -0.3], [0.46, -0.3]]) == [0, 1, 2]
+
+
+def test_a_degenerate_box_is_refused_with_the_tile_named():
+    from sparsewalk.terrain.world import layout_edges
+
+    t = generate("stepping_stones_low", 3, CFG, np.random.default_rng(0))
+    bad = dataclasses.replace(t, boxes=np.concatenate([t.boxes, [[3.0, 0.0, 0.0, 0.0, 0.2, -0.5]]]))
+    with pytest.raises(EdgeMaskError, match=r"stepping_stones_low level 3.*box \d+.*degenerate"):
+        layout_edges(bad, 7)
+
+
+def _fractions_from_sizes(layout):
+    """Inner and ring fractions of the sparse tops, from the box sizes: every sparse box is a rectangle
+    whose sides drop unless an abutting box of about its height covers them (then they do not, and for
+    these tiles such a box covers the whole side)."""
+    b = layout.boxes
+    sparse = (b[:, 0] > layout.sparse_start) & (b[:, 0] < layout.sparse_end)
+    d1, d2 = 0.025, 0.05
+    inner = ring = area = 0.0
+    for k in np.flatnonzero(sparse):
+        cx, cy, top, sx, sy, _ = b[k]
+        drop = []  # sides -x, +x, -y, +y
+        for s, (line, lo, hi) in enumerate([(cx - sx / 2, cy - sy / 2, cy + sy / 2), (cx + sx / 2, cy - sy / 2, cy + sy / 2),
+                                            (cy - sy / 2, cx - sx / 2, cx + sx / 2), (cy + sy / 2, cx - sx / 2, cx + sx / 2)]):
+            covered = False
+            for j in range(len(b)):
+                if j == k or b[j, 2] < top - DROP_THRESHOLD:
+                    continue
+                jx0, jx1, jy0, jy1 = b[j, 0] - b[j, 3] / 2, b[j, 0] + b[j, 3] / 2, b[j, 1] - b[j, 4] / 2, b[j, 1] + b[j, 4] / 2
+                if s < 2:
+                    far = jx0 if s == 1 else jx1
+                    covered |= abs(far - line) < 1e-6 and jy0 <= lo + 1e-6 and jy1 >= hi - 1e-6
+                else:
+                    far = jy0 if s == 3 else jy1
+                    covered |= abs(far - line) < 1e-6 and jx0 <= lo + 1e-6 and jx1 >= hi - 1e-6
+            drop.append(not covered)
+
+        def kept(d):  # area farther than d from every dropping side
+            w = sx - d * (drop[0] + drop[1])
+            h = sy - d * (drop[2] + drop[3])
+            return max(w, 0) * max(h, 0)
+
+        a = sx * sy
+        inner += a - kept(d1)
+        ring += kept(d1) - kept(d2)
+        area += a
+    return inner / area, ring / area
+
+
+@pytest.mark.parametrize("type_", [t for t in TERRAIN_TYPES if t != "flat"])
+@pytest.mark.parametrize("level", [0, 5, 9])
+def test_edge_fractions_match_the_box_sizes(type_, level):
+    from sparsewalk.terrain.world import edge_fractions
+
+    t = generate(type_, level, CFG, np.random.default_rng(level))
+    if type_ == "balance_beams" and 0 < t.params["row_offset"] < t.params["stone_width"]:
+        pytest.skip("staggered rows overlap: sides are partly covered, which the closed form does not model")
+    got = edge_fractions(t)
+    want = _fractions_from_sizes(t)
+    assert got == pytest.approx(want, abs=0.005)
+    if (type_, level) in (("stepping_stones_high", 9), ("stepping_stones_low", 9)):
+        assert got == pytest.approx((0.4375, 0.3125), abs=0.02)  # the issue's figures for 0.2 m stones
+
+
+def test_staggered_beam_fractions_lie_between_the_closed_forms():
+    from sparsewalk.terrain.world import edge_fractions
+
+    t = generate("balance_beams", 5, CFG, np.random.default_rng(5))
+    assert 0 < t.params["row_offset"] < t.params["stone_width"]
+    inner, ring = edge_fractions(t)
+    w, L = t.params["stone_width"], t.params["stone_length"]
+    all_sides = 1 - (w - 0.05) * (L - 0.05) / (w * L)  # every side drops
+    y_sides = 0.05 / w  # only the long sides drop
+    assert y_sides - 0.01 < inner < all_sides + 0.01
 
 
 def test_heightmaps_on_a_hand_made_step():

@@ -63,6 +63,24 @@ def test_falling_into_a_pit_terminates(terrain_cfg):
     env.close()
 
 
+def test_a_foot_in_a_pit_terminates_when_asked(terrain_cfg):
+    from sparsewalk.eval.crossing import crossing_config
+
+    e = terrain_cfg.env
+    cfg = dataclasses.replace(terrain_cfg, env=dataclasses.replace(
+        e, termination=dataclasses.replace(e.termination, foot_in_pit=0.15)))
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    s = env.state
+    s.foot_pos = s.foot_pos.clone()
+    assert not env._terminated(s).any()  # standing on the platform
+    s.foot_pos[3, 2, 2] = -0.2  # one foot 0.2 m below the tops, base still up
+    assert env._terminated(s).tolist() == [i == 3 for i in range(8)]
+    env.close()
+    # the crossing eval keeps the paper's falls
+    assert crossing_config(cfg, "gaps", 3, 4, 1, 0.8).env.termination.foot_in_pit == 0.0
+
+
 def test_reaching_the_goal_platform_ends_the_episode_as_a_truncation(terrain_cfg):
     env = LocomotionEnv(terrain_cfg, seed=0)
     env.reset()
@@ -93,8 +111,12 @@ def test_feet_edge_reward_is_gated_by_contact(terrain_cfg):
     layout = pool.layouts[t]
     stone = layout.boxes[2]
     edge_x = stone[0] - stone[3] / 2 + 0.005
-    idx, ok = env.sampler.cells(torch.tensor([t]), torch.tensor([[[edge_x, stone[1]]]]))
-    assert ok.all() and pool.masks.view(-1)[idx].item() == 1
+    xy = torch.tensor([[[edge_x, stone[1]], [stone[0] - stone[3] / 2 + 0.04, stone[1]], [stone[0], stone[1]]]])
+    codes = pool.edges.codes(torch.tensor([t]), xy)
+    if min(stone[3], stone[4]) > 0.1:  # its centre is more than 5 cm from every edge
+        assert codes.tolist() == [[1, 2, 0]]
+    else:
+        assert codes[0, :2].tolist() == [1, 2]
     env.close()
 
 

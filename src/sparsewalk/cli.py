@@ -71,8 +71,8 @@ class EvalCommand:
     noise: bool = True
     """Add the training observation noise during eval."""
     out: str | None = None
-    """Report path prefix (writes PREFIX.json and PREFIX.md); default: eval_report (flat) or crossing_report
-    (terrain) next to the checkpoint."""
+    """Report path prefix (writes PREFIX.json and PREFIX.md, and with several terrain types or levels also
+    PREFIX_matrix.png); default: eval_report (flat) or crossing_report (terrain) next to the checkpoint."""
     quiet: bool = False
     """Hide the progress bar."""
     terrain: str | None = None
@@ -133,7 +133,9 @@ class PlayCommand:
 @dataclass(frozen=True, kw_only=True)
 class TerrainCommand:
     """Generate one tile and write its picture: a top view with the edge masks shaded, and the body
-    heightmap at the spawn pose. Prints the tile's parameters; the last line is sparsity=<fraction>."""
+    heightmap at the spawn pose. Prints the tile's parameters; the last line is sparsity=<fraction>
+    edge_inner_frac=<x> edge_outer_frac=<y>: the fractions of the sparse part's foothold top area (start and
+    goal platforms excluded) within 2.5 cm of a drop edge, and in the 2.5-5 cm ring."""
 
     type: str = "stepping_stones"
     """Tile type: stepping_stones (= stepping_stones_low), stepping_stones_high, balance_beams,
@@ -471,6 +473,11 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     jp, mp = write_crossing(rows, prefix, cmd.checkpoint)
     print(crossing_markdown(rows, cmd.checkpoint))
     print(f"wrote {jp} and {mp}")
+    if len({r["terrain"] for r in rows}) > 1 or len({r["level"] for r in rows}) > 1:
+        from sparsewalk.eval.matrix import matrix_path, plot_matrix
+
+        png = plot_matrix(rows, matrix_path(jp), cmd.checkpoint + (" (--gt-map)" if cmd.gt_map else ""))
+        print(f"wrote {png}")
     keys = ("success_rate", "traversal_rate", "mev") + (("mae_cm",) if all("mae_cm" in x for x in rows) else ())
     r = rows[-1] if len(rows) == 1 else {k: sum(x[k] for x in rows) / len(rows) for k in keys}
     line = f"success_rate={r['success_rate']:.4f} traversal_rate={r['traversal_rate']:.4f} mev={r['mev']:.4f}"
@@ -518,8 +525,11 @@ def _terrain(argv: list[str]) -> int:
           f"{layout.sparse_end:.2f}] m, grid {layout.heights.shape} at {layout.resolution} m")
     for k, v in layout.params.items():
         print(f"  {k} = {v:.4f}" if isinstance(v, float) else f"  {k} = {v}")
+    from sparsewalk.terrain.world import edge_fractions
+
+    inner, ring = edge_fractions(layout)
     print(f"wrote {path}")
-    print(f"sparsity={layout.sparsity():.4f}")
+    print(f"sparsity={layout.sparsity():.4f} edge_inner_frac={inner:.4f} edge_outer_frac={ring:.4f}")
     return 0
 
 

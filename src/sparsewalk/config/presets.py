@@ -7,10 +7,21 @@ from typing import Callable
 
 from sparsewalk.config.schema import Config, ConfigError, DepthConfig, ModelConfig, TrainConfig
 
+# Default run lengths [PPO iterations], from the published runs (checkpoints/README.md):
+FLAT_BLIND_ITERATIONS = 500
+"""The published flat_blind policy stopped at iteration 475 (11.7 M env steps, 80 min on the 2-core host)."""
+HMAP_GT_ITERATIONS = 400
+"""The published hmap_gt run stopped at iteration 400 (9.8 M env steps, 81 min), warm-started from
+flat_blind's policy with a stepping-stone ladder (its command is in checkpoints/README.md)."""
+PROPOSED_ITERATIONS = 3000
+"""No single published run: the proposed policy is five warm-started distillation runs from hmap_gt's policy
+at 512 envs (609 iterations in all), so proposed and its ablations keep the long default."""
+
 
 def flat_blind() -> Config:
     """Blind Lite3 on flat ground: proprioceptive history only (the foundation milestone)."""
-    return Config(preset="flat_blind", train=TrainConfig(run_dir="runs/flat_blind"))
+    return Config(preset="flat_blind", train=TrainConfig(run_dir="runs/flat_blind",
+                                                         max_iterations=FLAT_BLIND_ITERATIONS))
 
 
 def hmap_gt() -> Config:
@@ -20,7 +31,7 @@ def hmap_gt() -> Config:
     return dataclasses.replace(
         base, preset="hmap_gt",
         env=dataclasses.replace(base.env, terrain="mixed", privileged_heightmaps=True, policy_heightmaps=True),
-        train=dataclasses.replace(base.train, run_dir="runs/hmap_gt"),
+        train=dataclasses.replace(base.train, run_dir="runs/hmap_gt", max_iterations=HMAP_GT_ITERATIONS),
     )
 
 
@@ -32,7 +43,7 @@ def proposed() -> Config:
         base, preset="proposed", model=ModelConfig(kind="paper"),
         env=dataclasses.replace(base.env, terrain="mixed", privileged_heightmaps=True,
                                 depth=DepthConfig(enabled=True)),
-        train=dataclasses.replace(base.train, run_dir="runs/proposed"),
+        train=dataclasses.replace(base.train, run_dir="runs/proposed", max_iterations=PROPOSED_ITERATIONS),
     )
 
 
@@ -44,7 +55,8 @@ def _ablation(name: str, doc: str, model: dict | None = None, env: Callable[[Con
         m = dataclasses.replace(base.model, **(model or {}))
         e = dataclasses.replace(base.env, **(env(base) if env else {}))
         return dataclasses.replace(base, preset=name, model=m, env=e,
-                                   train=dataclasses.replace(base.train, run_dir=f"runs/{name}"))
+                                   train=dataclasses.replace(base.train, run_dir=f"runs/{name}",
+                                                             max_iterations=PROPOSED_ITERATIONS))
 
     make.__doc__ = doc
     make.__name__ = name

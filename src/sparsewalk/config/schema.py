@@ -341,10 +341,15 @@ class TerminationConfig:
     goal_margin: float = 0.75
     """On a tile, the episode ends as a truncation (it bootstraps) once the base is this far past the sparse
     part [m], on the goal platform: without it, robots that cross would walk off the tile's end and fall."""
+    foot_in_pit: float = 0.0
+    """On a tile, terminate when a foot's centre is more than this below the nominal top z = 0 [m]: a foot in
+    a pit. 0 turns it off (the paper's falls only). Training-only: with shallow pits (0.3 m) a leg can stand on
+    the pit floor, so a misstep need not end the episode and a policy can learn to use the floor; the crossing
+    eval keeps the paper's falls (docs/terrain.md)."""
 
     def __post_init__(self) -> None:
         _positive(self, "episode_s", "max_roll", "max_pitch")
-        _non_negative(self, "goal_margin")
+        _non_negative(self, "goal_margin", "foot_in_pit")
         _check(self.max_roll <= math.pi and self.max_pitch <= math.pi, "TerminationConfig.max_roll/max_pitch",
                (self.max_roll, self.max_pitch), "0 < limit <= pi")
 
@@ -633,7 +638,9 @@ class TrainConfig:
     """The training run."""
 
     max_iterations: int = 3000
-    """Total PPO iterations of the run (a resumed run continues up to this)."""
+    """Total PPO iterations of the run (a resumed run continues up to this). Every preset sets its own:
+    flat_blind 500 and hmap_gt 400 (their published runs), proposed and its ablations 3000 (no single
+    published run)."""
     seed: int = 0
     """Seed of every random generator."""
     run_dir: str = "runs/flat_blind"

@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from sparsewalk.deploy.adapters import SimRobot
 from sparsewalk.deploy.runner import PolicyRunner, load_graph
+from sparsewalk.eval.crossing import SUCCESS_DISTANCE
 
 
 def check_setup(control_dt: float, dt: float = 0.002, delay_s: float = 0.0, mass_scale=(1.0, 1.0),
@@ -62,6 +63,7 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
         robot = SimRobot(layout, meta, seed=seed * 1000 + e, **robot_kw)
         runner = PolicyRunner(onnx, robot, command=(vx, 0.0, 0.0))
         best, ok, reason, why = 0.0, False, "", ""
+        goal = min(layout.sparse_start + SUCCESS_DISTANCE, layout.sparse_end)
         for k in range(int(round(seconds / dt))):
             if heading["gain"] > 0:  # steer back toward +x as training did (on a robot: the operator's command)
                 runner.command[2] = np.clip(-heading["gain"] * robot.yaw(), *heading["yaw_range"])
@@ -76,12 +78,12 @@ def sim2sim(onnx: str | Path, terrain: str, level: int, episodes: int = 20, seed
             if fall:
                 reason, why = "fall", fall
                 break
-            if x >= layout.sparse_end:
+            if x >= goal:
                 ok = True
                 break
         robot.close()
         success.append(ok)
-        traversal.append(1.0 if ok else float(np.clip(best / layout.sparse_length, 0.0, 1.0)))
+        traversal.append(1.0 if ok else float(np.clip(best / (goal - layout.sparse_start), 0.0, 1.0)))
         stops.append(reason)
         if why:
             falls_by[why] += 1

@@ -290,9 +290,7 @@ class LocomotionEnv:
         foot_force = -sens[:, lay.foot_force].view(n, 4, 3)
         foot_pos = sens[:, lay.foot_pos].view(n, 4, 3)
         if self.pool is not None:
-            idx, ok = self.sampler.cells(self.tile, foot_pos[..., :2])
-            code = self.pool.masks.view(-1)[idx].long()
-            feet_edge = torch.where(ok, self.pool.edge_penalty[code], torch.zeros(()))
+            feet_edge = self.pool.edges.penalty_at(self.tile, foot_pos[..., :2])
         else:
             feet_edge = torch.zeros(n, 4)
         rpy = roll_pitch_yaw(quat)
@@ -327,7 +325,10 @@ class LocomotionEnv:
         fall = (s.rpy[:, 0].abs() > tc.max_roll) | (s.rpy[:, 1].abs() > tc.max_pitch)
         if tc.torso_contact:
             fall |= s.torso_contact
-        return fall | (s.base_pos[:, 2] < tc.min_base_height)
+        fall |= s.base_pos[:, 2] < tc.min_base_height
+        if tc.foot_in_pit > 0 and self.pool is not None:
+            fall |= (s.foot_pos[..., 2] < -tc.foot_in_pit).any(-1)
+        return fall
 
     def _critic_obs(self, s: RobotState, clean: torch.Tensor | None = None) -> torch.Tensor:
         """[o_t, s_t] for the critic; ``clean`` is o_t when the caller has already computed it."""

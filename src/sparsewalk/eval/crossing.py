@@ -3,8 +3,9 @@
 Every robot runs one episode on a tile of the given type and level (robots are spread over ``tiles``
 randomly generated tiles) with a fixed forward command and no domain randomisation (depth frames keep the
 nominal sensor model):
-- success: the base crosses the whole sparse part (at least 6 m) before a fall;
-- traversal: progress over the sparse part before the fall (or the timeout) / its length, clipped to [0, 1];
+- success: the base gets :data:`SUCCESS_DISTANCE` (6 m, the paper's "crossing 6m") into the sparse part before
+  a fall, on every type (a sparse part is at least 6 m long; the gaps tile at level 9 is 7.5 m);
+- traversal: progress into the sparse part before the fall (or the timeout) / 6 m, clipped to [0, 1];
 - MEV: touchdowns (a foot's contact switching on) inside an edge mask / all touchdowns, counted until the
   robot succeeds or falls;
 - MAE (policies with a reconstructor): mean |H^refined - H^b| in cm over the steps of robots still crossing,
@@ -25,6 +26,9 @@ from sparsewalk.algo.paper_ppo import targets_from_critic
 from sparsewalk.config import Config, TerrainConfig
 from sparsewalk.env import LocomotionEnv
 
+
+SUCCESS_DISTANCE = 6.0
+"""Success is crossing this far into the sparse part [m] (paper, Sec. III-C: "for crossing 6m")."""
 
 PIT_DROP_M = 0.15
 """A ground-truth cell more than this below the highest cell of its map is a pit cell (Appendix B's stones vary
@@ -48,7 +52,9 @@ def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: i
     always the paper's (Appendix B, the default ``TerrainConfig``), whatever terrain the checkpoint trained
     on, so a policy trained on an easier training-only terrain is measured on the real one."""
     e = cfg.env
-    term = e.termination if episode_s is None else dataclasses.replace(e.termination, episode_s=episode_s)
+    # the paper's falls only: a training-only foot-in-pit termination is off
+    term = dataclasses.replace(e.termination, foot_in_pit=0.0,
+                               **({} if episode_s is None else {"episode_s": episode_s}))
     return dataclasses.replace(cfg, env=dataclasses.replace(
         e, num_envs=robots, terrain=terrain, level=level, termination=term, terrain_cfg=TerrainConfig(),
         randomization=dataclasses.replace(e.randomization, enabled=False),
@@ -70,7 +76,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         act.reset()
     obs = env.reset()
     pool, n = env.pool, env.num_envs
-    start, end = pool.sparse_start[env.tile], pool.sparse_end[env.tile]
+    start = pool.sparse_start[env.tile]
+    end = torch.minimum(start + SUCCESS_DISTANCE, pool.sparse_end[env.tile])
     tile_of_robot = env.tile.clone()
     live = torch.ones(n, dtype=torch.bool)  # still in the first episode, neither crossed nor fallen
     success = torch.zeros(n, dtype=torch.bool)
@@ -129,7 +136,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         "traversal_rate": float(traversal.mean()), "traversal_std": float(traversal.std()) if n > 1 else 0.0,
         "mev": float(violations.sum()) / total_td if total_td else 0.0,
         "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td), "episode_s": env.max_episode_steps * env.dt,
-        "sparse_length_m": float(length.mean()), "per_tile": per_tile,
+        "success_distance_m": float(length.mean()),
+        "sparse_length_m": float((pool.sparse_end[tile_of_robot] - start).mean()), "per_tile": per_tile,
         **({"mae_cm": 100.0 * float(mae_sum.sum() / mae_count.sum())} if mae_count.sum() > 0 else {}),
         **({f"bias_{c}_cm": 100.0 * float(bias[f"{c}_sum"] / bias[f"{c}_n"])
             for c in ("foothold", "pit") if bias[f"{c}_n"] > 0}),
@@ -138,8 +146,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
 
 def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
     lines = [f"# Crossing eval: `{checkpoint}`", "",
-             "Success: crossing the whole sparse part (>= 6 m) without a fall. Traversal: progress before a "
-             "fall / sparse length. MEV: touchdowns in an edge mask / all touchdowns. Tiles: Appendix B's (the "
+             f"Success: crossing {SUCCESS_DISTANCE:g} m of the sparse part without a fall. Traversal: progress "
+             f"before a fall / {SUCCESS_DISTANCE:g} m. MEV: touchdowns in an edge mask / all touchdowns. Tiles: Appendix B's (the "
              "default TerrainConfig), whatever the checkpoint trained on. Every robot starts on the start platform "
              "with a constant forward command; with a heading gain K > 0 (as trained) its yaw-rate command is "
              "clip(-K yaw) within the trained yaw-rate range, steering it back along the track.", "",

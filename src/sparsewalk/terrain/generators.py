@@ -87,36 +87,53 @@ def stepping_stones_high(d: float, cfg: TerrainConfig, rng: np.random.Generator)
 
 
 def balance_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
-    """Two staggered rows of stones that narrow and close in into a single beam (0.175 m at level 9)."""
+    """Two staggered rows of stones that narrow and close in into a single beam (0.175 m at level 9).
+
+    While the rows are apart, every stone has its own top (Appendix B: "height variations of up to ±5 cm to
+    all stones or beams"). Once they coincide (offset 0, level 9 by default) the stones "form a single row"
+    (Appendix B, Fig. 4): one continuous beam, one box with one height variation, so that the top-level
+    beam has no steps inside it (docs/terrain.md)."""
     b = _Builder(cfg, rng, d)
     w, off, L = lerp(cfg.beam_width, d), lerp(cfg.beam_row_offset, d), cfg.beam_stone_length
     n = math.ceil(cfg.sparse_length / L - 1e-9)
     x0 = cfg.start_length
-    for k in range(n):  # stone k alternates between the two rows
-        cy = (off / 2) * (1 if k % 2 == 0 else -1)
-        b.box(x0 + k * L, x0 + (k + 1) * L, cy - w / 2, cy + w / 2, b.top())
+    if off <= 1e-9:
+        b.box(x0, x0 + n * L, -w / 2, w / 2, b.top())
+    else:
+        for k in range(n):  # stone k alternates between the two rows
+            cy = (off / 2) * (1 if k % 2 == 0 else -1)
+            b.box(x0 + k * L, x0 + (k + 1) * L, cy - w / 2, cy + w / 2, b.top())
     return b.finish("balance_beams", d, x0 + n * L, off + w, {"stone_width": w, "row_offset": off,
-                                                             "stone_length": L})
+                                                             "stone_length": L, "continuous": off <= 1e-9})
 
 
 def stepping_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
     """Rows of stones that shorten along x and close in along y into beams across the track
-    (0.15 m beams with 0.275 m gaps at level 9)."""
+    (0.15 m beams with 0.275 m gaps at level 9).
+
+    Positional randomisation, as the stones' "maximum randomization" (Fig. 5): every beam (one line of
+    stones across the track) is shifted along x by U(-r, r) x gap, r = ``row_jitter`` (0 -> 0.48), and every
+    stone along y by U(-s, s) x row spacing, s = ``stone_jitter`` (0 -> 0.48; nothing once the rows merge).
+    Neighbours never overlap (relative shifts stay below the gap and the spacing)."""
     b = _Builder(cfg, rng, d)
     L, g = lerp(cfg.stepping_beam_length, d), lerp(cfg.stepping_beam_gap, d)
     sy, sp, rows = cfg.stepping_beam_stone_width, lerp(cfg.stepping_beam_spacing_y, d), cfg.stepping_beam_rows
+    rx, ry = lerp(cfg.row_jitter, d), lerp(cfg.stone_jitter, d)
     p = L + g
     n = math.ceil(cfg.sparse_length / p - 1e-9)
     x0 = cfg.start_length
+    x1 = x0 + n * p
     width = rows * sy + (rows - 1) * sp
+    margin = 0.01  # beams next to a platform are kept this far from it
     for k in range(n):
-        cx = x0 + (k + 0.5) * p
+        cx = x0 + (k + 0.5) * p + rng.uniform(-rx * g, rx * g)
+        cx = min(max(cx, x0 + margin + L / 2), x1 - margin - L / 2)
         top = b.top()  # one height per beam, so merged stones form one flat beam
         for r in range(rows):
-            y0 = -width / 2 + r * (sy + sp)
+            y0 = -width / 2 + r * (sy + sp) + (rng.uniform(-ry * sp, ry * sp) if sp > 0 else 0.0)
             b.box(cx - L / 2, cx + L / 2, y0, y0 + sy, top)
-    return b.finish("stepping_beams", d, x0 + n * p, width, {"beam_length": L, "gap": g, "row_spacing": sp,
-                                                             "rows": rows})
+    return b.finish("stepping_beams", d, x1, width, {"beam_length": L, "gap": g, "row_spacing": sp,
+                                                     "rows": rows, "beam_jitter": rx, "stone_jitter": ry})
 
 
 def gaps(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:

@@ -9,7 +9,7 @@ import torch
 
 from sparsewalk.robots import lite3
 from sparsewalk.sensors.heightmap import BODY_SHAPE, BODY_X, BODY_Y, HeightSampler
-from sparsewalk.terrain.edges import edge_masks
+from sparsewalk.terrain.edges import EdgeTable
 from sparsewalk.terrain.layout import TileLayout
 
 
@@ -21,20 +21,34 @@ def spawn_body_map(layout: TileLayout) -> np.ndarray:
     return sampler.body_map(torch.zeros(1, dtype=torch.long), base, torch.zeros(1))[0].numpy()
 
 
-def plot_tile(layout: TileLayout, out: str | Path, edge_slope: float = 1.0) -> Path:
+def mask_image(layout: TileLayout, step: float = 0.005) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+    """Edge-mask codes of the tile on a ``step`` lattice (rows y, columns x) and its extent, for pictures."""
+    from sparsewalk.terrain.world import layout_edges
+
+    table = EdgeTable([layout_edges(layout)], layout.length, layout.width, layout.resolution)
+    nx, ny = int(round(layout.length / step)), int(round(layout.width / step))
+    xs = (np.arange(nx) + 0.5) * step
+    ys = -layout.width / 2 + (np.arange(ny) + 0.5) * step
+    gy, gx = np.meshgrid(ys, xs, indexing="ij")
+    xy = torch.from_numpy(np.stack([gx.ravel(), gy.ravel()], -1).astype(np.float32))[None]
+    codes = table.codes(torch.zeros(1, dtype=torch.long), xy)[0].numpy().reshape(ny, nx)
+    return codes, (0.0, nx * step, -layout.width / 2, layout.width / 2)
+
+
+def plot_tile(layout: TileLayout, out: str | Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
 
-    masks = edge_masks(layout.heights, layout.resolution, edge_slope)
+    masks, mext = mask_image(layout)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 3.6), gridspec_kw={"width_ratios": [3.2, 1]})
     ext = (0, layout.heights.shape[1] * layout.resolution, -layout.width / 2, layout.width / 2)
     im = ax.imshow(layout.heights, origin="lower", extent=ext, cmap="viridis", vmin=-layout.pit_depth, vmax=0.06,
                    interpolation="nearest")
     overlay = np.ma.masked_equal(masks, 0)
-    ax.imshow(overlay, origin="lower", extent=ext, cmap=ListedColormap(["#ff2020", "#ffb000"]), vmin=1, vmax=2,
+    ax.imshow(overlay, origin="lower", extent=mext, cmap=ListedColormap(["#ff2020", "#ffb000"]), vmin=1, vmax=2,
               alpha=0.9, interpolation="nearest")
     ax.axvline(layout.sparse_start, color="w", lw=0.8, ls="--")
     ax.axvline(layout.sparse_end, color="w", lw=0.8, ls="--")

@@ -4,7 +4,7 @@ The tiles form a grid, rows for levels and columns for types, ``variants`` rando
 owns a copy of one tile's model (the robot plus that tile's static boxes), so moving an env to another level
 or type only swaps the model it is stepped with: no recompilation at reset. Every model is padded to the same
 number of geoms (disabled boxes) so that all of them share one size signature and can be stepped together
-by ``mujoco.rollout``. The dense height grids and edge masks of all tiles are stacked into torch tensors for
+by ``mujoco.rollout``. The dense height grids and drop edges of all tiles are stacked into torch tensors for
 batched lookups.
 """
 
@@ -18,7 +18,7 @@ import torch
 
 from sparsewalk.config import NUM_LEVELS, SimConfig, TerrainConfig
 from sparsewalk.robots import lite3
-from sparsewalk.terrain.edges import edge_masks, edge_penalty_table
+from sparsewalk.terrain.edges import EdgeMaskError, EdgeTable, foothold_fractions, tile_edges
 from sparsewalk.terrain.generators import generate
 from sparsewalk.terrain.layout import TileLayout
 
@@ -49,6 +49,26 @@ def build_tile_model(layout: TileLayout, sim: SimConfig, num_boxes: int) -> mujo
     return spec.compile()
 
 
+def layout_edges(layout: TileLayout, index: int | None = None):
+    """The exact drop edges of a tile; a tile whose boxes are degenerate is refused with its name."""
+    where = f"tile {index} " if index is not None else "tile "
+    try:
+        return tile_edges(layout.boxes, name=f"{where}({layout.type} level {layout.level})")
+    except EdgeMaskError as e:
+        raise EdgeMaskError(f"cannot compute the edge masks: {e}") from None
+
+
+def sparse_footholds(layout: TileLayout) -> np.ndarray:
+    """(B,) bool: the boxes of the sparse part (stones, beams, gap platforms); start and goal platforms out."""
+    cx = np.asarray(layout.boxes).reshape(-1, 6)[:, 0]
+    return (cx > layout.sparse_start) & (cx < layout.sparse_end)
+
+
+def edge_fractions(layout: TileLayout, step: float = 0.001) -> tuple[float, float]:
+    """(inner, ring): fractions of the sparse part's foothold top area in E_2.5 and in the E_5 ring."""
+    return foothold_fractions(layout_edges(layout), sparse_footholds(layout), step)
+
+
 @dataclass
 class TileIndex:
     type: str
@@ -61,13 +81,13 @@ class TerrainPool:
 
     Attributes (P = number of tiles):
         heights: (P, H, W) float32 height grids, padded with each tile's pit floor.
-        masks: (P, H, W) uint8 edge-mask codes (0 none, 1 E_2.5, 2 E_5 ring).
+        edges: the exact drop edges (:class:`EdgeTable`) for the feet-edge reward and MEV.
         floor: (P,) pit floor heights; sparse_start, sparse_end: (P,) x of the sparse part; spawn: (P, 2).
         cell[type][level]: list of tile indices of that grid cell.
     """
 
     def __init__(self, types: tuple[str, ...], cfg: TerrainConfig, sim: SimConfig, variants: int, seed: int,
-                 levels: tuple[int, ...] = tuple(range(NUM_LEVELS)), edge_slope: float = 1.0) -> None:
+                 levels: tuple[int, ...] = tuple(range(NUM_LEVELS))) -> None:
         self.types, self.cfg = types, cfg
         rng = np.random.default_rng(seed)
         self.layouts: list[TileLayout] = []
@@ -85,15 +105,14 @@ class TerrainPool:
         W = max(layout.heights.shape[1] for layout in self.layouts)
         P = len(self.layouts)
         heights = np.empty((P, H, W), dtype=np.float32)
-        masks = np.zeros((P, H, W), dtype=np.uint8)
         for p, layout in enumerate(self.layouts):
             heights[p] = -layout.pit_depth
             h, w = layout.heights.shape
             heights[p, :h, :w] = layout.heights
-            masks[p] = edge_masks(heights[p], cfg.resolution, edge_slope)
         self.heights = torch.from_numpy(heights)
-        self.masks = torch.from_numpy(masks)
-        self.edge_penalty = torch.from_numpy(edge_penalty_table())
+        self.edges = EdgeTable([layout_edges(layout, p) for p, layout in enumerate(self.layouts)],
+                               W * cfg.resolution, cfg.tile_width, cfg.resolution)
+        """Exact drop edges of every tile, for the feet-edge reward and MEV (:mod:`sparsewalk.terrain.edges`)."""
         self.floor = torch.tensor([-layout.pit_depth for layout in self.layouts], dtype=torch.float32)
         self.sparse_start = torch.tensor([layout.sparse_start for layout in self.layouts], dtype=torch.float32)
         self.sparse_end = torch.tensor([layout.sparse_end for layout in self.layouts], dtype=torch.float32)
@@ -114,13 +133,14 @@ class TerrainPool:
         self.type_id = torch.tensor([types.index(i.type) for i in self.index])
         self.level = torch.tensor([i.level for i in self.index])
 
-    TENSORS = ("heights", "masks", "edge_penalty", "floor", "sparse_start", "sparse_end", "spawn", "footholds",
+    TENSORS = ("heights", "floor", "sparse_start", "sparse_end", "spawn", "footholds",
                "num_footholds", "type_id", "level")
 
     def to(self, device) -> "TerrainPool":
-        """Move the per-tile tables (heights, masks, spawn points, ...) to ``device``, in place."""
+        """Move the per-tile tables (heights, edges, spawn points, ...) to ``device``, in place."""
         for name in self.TENSORS:
             setattr(self, name, getattr(self, name).to(device))
+        self.edges.to(device)
         return self
 
     def __len__(self) -> int:
