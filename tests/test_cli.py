@@ -81,6 +81,41 @@ def test_resume_with_a_different_config_is_refused(tiny_run, capsys):
     assert code == 2 and "ppo.actor_hidden" in err and "differs" in err
 
 
+def test_resume_falls_back_to_the_previous_checkpoint_when_the_last_is_truncated(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    base = ["train", "--quiet", "--train.run-dir", str(run_dir), "--train.save-interval", "1", *TINY]
+    assert main([*base, "--train.max-iterations", "2"]) == 0
+    capsys.readouterr()
+    last = run_dir / "checkpoint.pt"
+    assert (run_dir / "checkpoint.prev.pt").is_file()
+    data = last.read_bytes()
+    last.write_bytes(data[: len(data) // 3])  # a checkpoint cut short
+    code, out, err = run([*base, "--resume", "--train.max-iterations", "3"], capsys)
+    assert code == 0 and "falling back to the previous checkpoint" in err and "(iteration 1)" in err
+    assert "iterations=3" in out
+
+
+def test_a_diverged_update_stops_with_the_iteration_and_loss_and_keeps_the_last_checkpoint(tmp_path, capsys,
+                                                                                          monkeypatch):
+    from sparsewalk.train.trainer import Trainer
+
+    run_dir = tmp_path / "run"
+    base = ["train", "--quiet", "--train.run-dir", str(run_dir), "--train.save-interval", "1", *TINY]
+    assert main([*base, "--train.max-iterations", "1"]) == 0
+    before = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    real = Trainer.update
+
+    def nan_update(self):
+        return real(self) | {"loss/value": float("nan")}
+
+    monkeypatch.setattr(Trainer, "update", nan_update)
+    capsys.readouterr()
+    code, _, err = run([*base, "--resume", "--train.max-iterations", "3"], capsys)
+    assert code == 1 and "iteration 2" in err and "loss/value=nan" in err and "last good checkpoint" in err
+    after = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert after["iteration"] == before["iteration"] == 1
+
+
 def test_checkpoint_of_another_preset_or_architecture_is_refused(tiny_run, tmp_path, capsys):
     code, _, err = run(["eval", "--checkpoint", str(tiny_run / "policy.pt"), "--preset", "nope"], capsys)
     assert code == 2 and "unknown preset" in err

@@ -933,12 +933,16 @@ def main(argv: list[str] | None = None) -> int:
     from sparsewalk.train.checkpoint import CheckpointError
 
     from sparsewalk.deploy.runner import DeployError
+    from sparsewalk.train.trainer import TrainingDiverged
 
     try:
         return COMMANDS[name](rest)
     except (ConfigError, CheckpointError, DeployError) as e:
         print(f"sparsewalk {name}: error: {e}", file=sys.stderr)
         return 2
+    except TrainingDiverged as e:
+        print(f"sparsewalk {name}: error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
 

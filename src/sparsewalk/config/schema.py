@@ -233,7 +233,12 @@ class TerrainConfig:
     beam_row_offset: tuple[float, float] = (0.5, 0.0)
     """Balance beams: distance between the two staggered rows' centre lines [m]; 0 is a single row."""
     beam_stone_length: float = 0.4
-    """Balance beams: stone length along x [m]; stones in a row are this far apart, so the rows interlock."""
+    """Balance beams: stone length along x [m]."""
+    beam_stone_gap: tuple[float, float] = (0.1, 0.4)
+    """Balance beams: gap between consecutive stones of one row [m]. The other row is offset by half a pitch;
+    at the hardest level the gap equals the stone length, so that the two rows' stones close into one
+    continuous line once the rows coincide. While the rows overlap across the track, stones are shortened to
+    half a pitch so that the rows' stones abut instead of overlapping (docs/terrain.md)."""
     stepping_beam_length: tuple[float, float] = (0.5, 0.15)
     """Stepping beams: stone length along x [m]; the hardest level is 0.15 m beams."""
     stepping_beam_gap: tuple[float, float] = (0.175, 0.275)
@@ -260,7 +265,7 @@ class TerrainConfig:
         _check(len(self.height_variation) == 2 and min(self.height_variation) >= 0, "TerrainConfig.height_variation",
                self.height_variation, "a pair (easy, hard) of offsets >= 0 [m]")
         _range(self, "pit_depth", 0.05, 5.0)
-        for name in ("stone_size", "stone_gap_x", "stone_gap_y", "beam_width", "stepping_beam_length",
+        for name in ("stone_size", "stone_gap_x", "stone_gap_y", "beam_width", "beam_stone_gap", "stepping_beam_length",
                      "stepping_beam_gap", "gap_width"):
             lo, hi = getattr(self, name)
             _check(lo > 0 and hi > 0, f"TerrainConfig.{name}", (lo, hi), "positive sizes")

@@ -87,24 +87,35 @@ def stepping_stones_high(d: float, cfg: TerrainConfig, rng: np.random.Generator)
 
 
 def balance_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:
-    """Two staggered rows of stones that narrow and close in into a single beam (0.175 m at level 9).
+    """Two rows of offset stones, one under each side of the robot, that close in and narrow into a single
+    beam (0.175 m at level 9).
 
-    While the rows are apart, every stone has its own top (Appendix B: "height variations of up to ±5 cm to
-    all stones or beams"). Once they coincide (offset 0, level 9 by default) the stones "form a single row"
-    (Appendix B, Fig. 4): one continuous beam, one box with one height variation, so that the top-level
-    beam has no steps inside it (docs/terrain.md)."""
+    Appendix B: "the balance beams start from two rows of offset stones and progressively form a single row
+    by reducing the spacing and width of stones". Row +y holds stones of ``beam_stone_length`` with
+    ``beam_stone_gap`` between them; row -y is the same, offset by half a pitch. As the rows close in
+    (``beam_row_offset`` 0.5 -> 0) and narrow (``beam_width`` 0.4 -> 0.175), the gap grows to the stone
+    length, so that at level 9 the two rows' stones fill one line. While the rows overlap across the track,
+    stones are half a pitch long, so the two rows' stones abut. Every stone has its own top (±5 cm); once the
+    rows coincide they are one continuous beam, one box with one height variation (docs/terrain.md)."""
     b = _Builder(cfg, rng, d)
-    w, off, L = lerp(cfg.beam_width, d), lerp(cfg.beam_row_offset, d), cfg.beam_stone_length
-    n = math.ceil(cfg.sparse_length / L - 1e-9)
+    w, off, L0 = lerp(cfg.beam_width, d), lerp(cfg.beam_row_offset, d), cfg.beam_stone_length
+    pitch = L0 + lerp(cfg.beam_stone_gap, d)
     x0 = cfg.start_length
-    if off <= 1e-9:
-        b.box(x0, x0 + n * L, -w / 2, w / 2, b.top())
+    x1 = x0 + math.ceil(cfg.sparse_length / pitch - 1e-9) * pitch
+    if off <= 1e-9 and pitch <= 2 * L0 + 1e-9:  # the rows have closed into one line
+        b.box(x0, x1, -w / 2, w / 2, b.top())
+        L = x1 - x0
     else:
-        for k in range(n):  # stone k alternates between the two rows
-            cy = (off / 2) * (1 if k % 2 == 0 else -1)
-            b.box(x0 + k * L, x0 + (k + 1) * L, cy - w / 2, cy + w / 2, b.top())
-    return b.finish("balance_beams", d, x0 + n * L, off + w, {"stone_width": w, "row_offset": off,
-                                                             "stone_length": L, "continuous": off <= 1e-9})
+        L = min(L0, pitch / 2) if off < w else L0  # rows that overlap across the track abut, never overlap
+        for row, (cy, shift) in enumerate(((off / 2, 0.0), (-off / 2, pitch / 2))):
+            x = x0 + shift
+            while x < x1 - 1e-9:
+                b.box(x, min(x + L, x1), cy - w / 2, cy + w / 2, b.top())
+                x += pitch
+            if shift > pitch - L:  # the offset row starts with the part of a stone that reaches past the platform
+                b.box(x0, x0 + shift - (pitch - L), cy - w / 2, cy + w / 2, b.top())
+    return b.finish("balance_beams", d, x1, off + w, {"stone_width": w, "row_offset": off, "stone_length": L,
+                                                     "pitch": pitch, "continuous": off <= 1e-9})
 
 
 def stepping_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> TileLayout:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import sys
@@ -26,6 +27,8 @@ from sparsewalk.train import distributed as dist
 
 CHECKPOINT = "checkpoint.pt"
 """Full checkpoint for ``--resume`` (policy, optimiser, normalisers, RNG and env states)."""
+PREVIOUS = "checkpoint.prev.pt"
+"""The full checkpoint before the last one: ``--resume`` falls back to it when checkpoint.pt is damaged."""
 POLICY = "policy.pt"
 """Slim checkpoint (policy and normalisers only) for eval, play and export."""
 CPU = torch.device("cpu")
@@ -73,6 +76,28 @@ def set_threads(n: int) -> None:
     torch.set_num_threads(n or os.cpu_count() or 1)
 
 
+class TrainingDiverged(RuntimeError):
+    """An update produced NaN or infinite losses or weights."""
+
+
+def load_resumable(run_dir: Path) -> tuple[Path, dict]:
+    """The run's checkpoint.pt, or checkpoint.prev.pt (with a message saying so) when checkpoint.pt is
+    missing or damaged, e.g. truncated by a machine that stopped mid-write outside the atomic rename."""
+    path, prev = run_dir / CHECKPOINT, run_dir / PREVIOUS
+    try:
+        return path, ckpt.load(path)
+    except ckpt.CheckpointError as e:
+        if not prev.is_file():
+            raise
+        try:
+            payload = ckpt.load(prev)
+        except ckpt.CheckpointError:
+            raise e from None
+        print(f"warning: {e}; falling back to the previous checkpoint {prev} (iteration {payload['iteration']})",
+              file=sys.stderr)
+        return prev, payload
+
+
 class Trainer:
     """Collect with the current policy, then update; checkpoints every ``save_interval`` iterations."""
 
@@ -82,8 +107,7 @@ class Trainer:
         set_threads(cfg.train.torch_threads)
         payload = None
         if resume:
-            path = self.run_dir / CHECKPOINT
-            payload = ckpt.load(path)
+            path, payload = load_resumable(self.run_dir)
             saved: Config = payload["config_obj"]
             diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations", "train.device"))
             if diffs:
@@ -173,9 +197,14 @@ class Trainer:
         if self.rank == 0:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             ckpt.save_json(self.run_dir / "config.json", self.cfg.to_dict())
-            ckpt.save(self.run_dir / CHECKPOINT, full)
+            last = self.run_dir / CHECKPOINT
+            # keep the one before as a fallback for a damaged checkpoint.pt (not a copy of this iteration)
+            if last.is_file() and getattr(self, "_saved_iteration", None) != self.iteration:
+                os.replace(last, self.run_dir / PREVIOUS)
+            ckpt.save(last, full)
             slim = self._payload(full=False)
             ckpt.save(self.run_dir / POLICY, slim)
+            self._saved_iteration = self.iteration
             keep = self.cfg.train.keep_policies
             if keep and self.iteration % keep == 0:
                 ckpt.save(self.run_dir / "policies" / f"policy_{self.iteration}.pt", slim)
@@ -252,6 +281,7 @@ class Trainer:
         stats = self.collect()
         t1 = time.perf_counter()
         stats |= self.update()
+        self._check_finite(stats)
         t2 = time.perf_counter()
         n = self.cfg.ppo.num_steps * self.env.num_envs * self.world_size
         self.iteration += 1
@@ -260,6 +290,18 @@ class Trainer:
         stats |= {"time/collect_s": t1 - t0, "time/update_s": t2 - t1, "perf/env_steps_per_s": n / (t2 - t0)}
         stats |= self.terrain_stats()
         return stats
+
+    def _check_finite(self, stats: dict[str, float]) -> None:
+        """Stop a diverged update before it is logged or saved: the last checkpoint stays the last good one."""
+        bad = {k: v for k, v in stats.items() if k.startswith(("loss/", "ppo/")) and not math.isfinite(v)}
+        if not bad and all(torch.isfinite(p).all() for p in self.policy.parameters()):
+            return
+        what = ", ".join(f"{k}={v}" for k, v in bad.items()) or "non-finite policy weights"
+        last = self.run_dir / CHECKPOINT
+        kept = (f"the last good checkpoint is kept: {last}" if last.is_file()
+                else "no checkpoint was written yet")
+        raise TrainingDiverged(f"training diverged in the update of iteration {self.iteration + 1}: {what}; "
+                               f"{kept} (lower --ppo.learning-rate or check the rewards, then --resume)")
 
     def terrain_stats(self) -> dict[str, float]:
         """Mean curriculum level of the envs on each tile type (and overall), for the logs."""
