@@ -162,7 +162,16 @@ def test_warm_start_from_a_blind_policy(tiny_cfg, terrain_cfg, tmp_path):
     assert older["actor_norm.count"].dim() == 0  # a checkpoint from before the count was per input
     warm_start(warm.policy, older)
     assert torch.all(norm.count[450:] == 0) and torch.all(norm.count[:450] == 1e6)
-    assert warm.ppo.learning_rate == cfg.ppo.learning_rate  # policy.pt carries no optimiser state
+    # policy.pt records its learning rate, so the warm start begins there, not at ppo.learning_rate
+    assert warm.ppo.learning_rate == pytest.approx(3e-5)
+    warm.env.close()
+    # a policy.pt written before it recorded its rate starts at the bottom of the adaptive range
+    old_slim = torch.load(tmp_path / "b" / "policy.pt", weights_only=False)
+    del old_slim["learning_rate"]
+    torch.save(old_slim, tmp_path / "old_policy.pt")
+    warm = Trainer(dataclasses.replace(cfg, train=dataclasses.replace(
+        cfg.train, run_dir=str(tmp_path / "h0"), init_from=str(tmp_path / "old_policy.pt"))), quiet=True)
+    assert warm.ppo.learning_rate == pytest.approx(1e-5)
     warm.env.close()
     # from the training checkpoint the run starts at the lower, adapted learning rate
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, run_dir=str(tmp_path / "h2"),

@@ -664,9 +664,10 @@ class TrainConfig:
     init_from: str = ""
     """Warm start a new run from this checkpoint's policy: equal-shaped tensors are copied, and inputs this
     run adds after the checkpoint's (heightmaps after the proprioception) start from zero weights. From a
-    training checkpoint (checkpoint.pt) with the adaptive schedule, the run also starts at that run's
-    learning rate when it is lower than ppo.learning_rate: a trained policy's KL-adapted rate is often 10-50x
-    lower, and the first full-rate Adam steps would undo what it learned."""
+    checkpoint with the adaptive schedule, the run also starts at that run's learning rate (checkpoint.pt and
+    policy.pt both record it) when it is lower than ppo.learning_rate: a trained policy's KL-adapted rate is
+    often 10-50x lower, and the first full-rate Adam steps would undo what it learned. A policy.pt that does
+    not record its rate (written before it did) starts at 1e-5, the bottom of the adaptive range."""
 
     teacher: str = ""
     """Distil the paper's model from this checkpoint (a warm start; ``--model.kind paper`` only): an MLP policy

@@ -76,6 +76,13 @@ def set_threads(n: int) -> None:
     torch.set_num_threads(n or os.cpu_count() or 1)
 
 
+WARM_START_LR = 1e-5
+"""First learning rate of a warm start from a policy that does not record its own (slim policy.pt files
+written before they did). A fresh Adam moves every weight by about the learning rate on its first step, whatever
+the gradient's size: at 1e-3, the published hmap_gt policy's first update on mixed terrain had a KL of 63 and
+it lost every level. The adaptive schedule climbs from here by 1.5x per minibatch while the KL is small."""
+
+
 class TrainingDiverged(RuntimeError):
     """An update produced NaN or infinite losses or weights."""
 
@@ -141,8 +148,10 @@ class Trainer:
             if cfg.train.init_from:
                 src = ckpt.load(cfg.train.init_from)
                 warm_start(self.policy, src["policy"])
-                lr = src.get("ppo", {}).get("learning_rate")
-                if lr is not None and cfg.ppo.schedule == "adaptive" and lr < self.ppo.learning_rate:
+                lr = src.get("ppo", {}).get("learning_rate", src.get("learning_rate"))
+                if lr is None:  # an older slim policy: start at the bottom of the adaptive range and climb
+                    lr = WARM_START_LR
+                if cfg.ppo.schedule == "adaptive" and lr < self.ppo.learning_rate:
                     self.ppo.learning_rate = float(lr)
                     for group in self.ppo.optimizer.param_groups:
                         group["lr"] = self.ppo.learning_rate
@@ -181,6 +190,7 @@ class Trainer:
             "env_steps": self.env_steps,
             "wall_time": self.wall_time,
             "policy": to_device(self.policy.state_dict(), CPU),  # checkpoints any machine can read
+            "learning_rate": self.ppo.learning_rate,  # where a warm start from this policy begins
         }
         if full:
             local = {"gen": self.gen.get_state(), "device": self.device.type, "env": self.env.state_dict(),
