@@ -176,6 +176,9 @@ class RewardConfig:
     """1 if any foot has |F_xy| > 4 |F_z|."""
     feet_edge: float = -1.0
     """sum_i c_i sum_d omega_d E_d[p_i] (paper eq. 3): feet in contact near terrain edges."""
+    foothold: float = -50.0
+    """Soft terrain only (``--env.soft-terrain-iterations``): touchdowns whose foot is over a pit of the sparse
+    tile (BeamDojo's stage 1). Per touchdown, so with the control period -50 costs 1.0 a miss. Untuned."""
     tracking_sigma: float = 0.25
     """Width of the tracking kernels [(m/s)^2, (rad/s)^2]."""
     only_positive: bool = True
@@ -315,10 +318,17 @@ class CurriculumConfig:
     spawn_on_track: float = 0.0
     """Probability that an env starts on a random foothold of the sparse part (centred on a stone or beam at
     least 0.15 m wide) instead of the start platform; such episodes do not move the level curriculum."""
+    soft_promote_miss: float = 0.1
+    """Soft terrain: an env moves up a level only if at most this share of its touchdowns were over pits."""
+    soft_demote_miss: float = 0.3
+    """Soft terrain: an env moves down a level if more than this share of its touchdowns were over pits."""
 
     def __post_init__(self) -> None:
         _check(0 <= self.spawn_on_track <= 1, "CurriculumConfig.spawn_on_track", self.spawn_on_track,
                "a probability in [0, 1]")
+        _check(0 <= self.soft_promote_miss <= self.soft_demote_miss <= 1,
+               "CurriculumConfig.soft_promote_miss/soft_demote_miss", (self.soft_promote_miss, self.soft_demote_miss),
+               "shares with 0 <= promote <= demote <= 1")
         _check(0 <= self.max_init_level < NUM_LEVELS, "CurriculumConfig.max_init_level", self.max_init_level,
                f"0-{NUM_LEVELS - 1}")
         _check(0 <= self.p_max <= 1, "CurriculumConfig.p_max", self.p_max, "0 <= p_max <= 1")
@@ -522,6 +532,12 @@ class EnvConfig:
     terrain_cfg: TerrainConfig = field(default_factory=TerrainConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     depth: DepthConfig = field(default_factory=DepthConfig)
+    soft_terrain_iterations: int = 0
+    """Soft terrain (BeamDojo, Wang et al. 2025, stage 1) for the first N PPO iterations, then the real tiles
+    (stage 2) in the same run; 0 is off. On soft terrain the physics is flat ground under the whole tile, while
+    the observations, heightmaps, depth frames and edge masks come from the sparse tile; a touchdown over a pit
+    costs ``rewards.foothold`` instead of a fall, and the level curriculum also asks for foothold accuracy
+    (``curriculum.soft_promote_miss``, ``soft_demote_miss``). docs/terrain.md."""
 
     def __post_init__(self) -> None:
         _check(isinstance(self.num_envs, int) and self.num_envs > 0, "EnvConfig.num_envs", self.num_envs,
@@ -533,6 +549,10 @@ class EnvConfig:
         _check(not (self.level >= 0 and self.terrain == "mixed"), "EnvConfig.level", self.level,
                "-1 with terrain 'mixed' (a fixed level needs a single tile type)")
         _positive(self, "action_clip", "contact_threshold")
+        _check(isinstance(self.soft_terrain_iterations, int) and self.soft_terrain_iterations >= 0,
+               "EnvConfig.soft_terrain_iterations", self.soft_terrain_iterations, "an integer >= 0 (0: off)")
+        _check(not (self.soft_terrain_iterations and self.terrain in ("flat",)), "EnvConfig.soft_terrain_iterations",
+               self.soft_terrain_iterations, "0 with --env.terrain flat (soft terrain needs sparse tiles to see)")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -722,6 +742,10 @@ class Config:
         delay = self.env.randomization.action_delay_s
         _check(delay[1] < self.sim.control_dt, "RandomizationConfig.action_delay_s", delay,
                f"a range below one control period ({self.sim.control_dt:g} s)")
+        _check(self.env.soft_terrain_iterations < self.train.max_iterations, "EnvConfig.soft_terrain_iterations",
+               self.env.soft_terrain_iterations,
+               f"fewer than --train.max-iterations ({self.train.max_iterations}): the switch to the real tiles must "
+               "come before the run ends")
         _check(not (dc.enabled and self.env.terrain == "flat"), "EnvConfig.depth.enabled", dc.enabled,
                "True only with a terrain ('mixed' or a tile type): the depth camera ray casts the tiles")
         _check(not self.train.teacher or self.model.kind == "paper", "TrainConfig.teacher", self.train.teacher,

@@ -36,6 +36,10 @@ class StepResult:
     """Per ended env: 'reward' sum, 'length' in steps, and 'rew_<term>' sums; empty tensors if none ended."""
 
 
+FOOTHOLD_PIT = 0.15
+"""Soft terrain: a foot over tile cells more than this below the nominal top z = 0 is over a pit [m]."""
+
+
 def resolve_device(want: str, physics_device: str) -> torch.device:
     """The env's torch device for ``--train.device`` ``want`` and the physics backend's device."""
     on_gpu = str(physics_device).startswith("cuda")
@@ -141,6 +145,16 @@ class LocomotionEnv:
             self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, self.terrain_mode, ec.level, self.gen)
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
                                          ec.terrain_cfg.tile_width)
+        self.soft = torch.zeros(n, dtype=torch.bool)
+        """Envs whose physics is soft terrain's flat ground this episode (``env.soft_terrain_iterations``)."""
+        self.iteration = 0
+        self.soft_model = None
+        self.last_contact = torch.zeros(n, 4, dtype=torch.bool)
+        self.touchdowns = torch.zeros(n)
+        self.misses = torch.zeros(n)
+        """Touchdowns and those over a pit in this episode (soft terrain's level curriculum)."""
+        if self.pool is not None and ec.soft_terrain_iterations > 0:
+            self.soft_model = self.pool.soft_model(self.cfg.sim)
         self.heightmaps: torch.Tensor | None = None
         self.depth = None
         if ec.depth.enabled:
@@ -208,6 +222,8 @@ class LocomotionEnv:
         self.episode_length += 1
 
         s = self._read_state()
+        if self.soft_model is not None:
+            self._foothold_misses(s)
         reward, terms = compute_rewards(s, ec.rewards, self.rewards, self.dt)
         terminated = self._terminated(s)
         truncated = (self.episode_length >= self.max_episode_steps) & ~terminated
@@ -261,11 +277,28 @@ class LocomotionEnv:
         return StepResult(obs, reward, terminated, truncated, final_critic, episode)
 
     def set_iteration(self, iteration: int) -> None:
-        """Training progress T for the terrain progressive curriculum."""
+        """Training progress T for the terrain progressive curriculum and the soft-terrain stage."""
+        self.iteration = iteration
         if self.curriculum is not None:
             self.curriculum.set_iteration(iteration)
 
+    @property
+    def soft_stage(self) -> bool:
+        """Whether episodes that start now run on soft terrain (stage 1)."""
+        return self.soft_model is not None and self.iteration < self.cfg.env.soft_terrain_iterations
+
     # -- internals --------------------------------------------------------------------------------
+    def _foothold_misses(self, s: RobotState) -> None:
+        """Soft terrain: touchdowns whose foot is over a pit of the sparse tile (more than FOOTHOLD_PIT below the
+        nominal top), counted for the reward and the level curriculum."""
+        touchdown = s.foot_contact & ~self.last_contact
+        self.last_contact = s.foot_contact.clone()
+        h = self.sampler.heights(self.tile, s.foot_pos[..., :2])
+        miss = touchdown & (h < -FOOTHOLD_PIT) & self.soft[:, None]
+        s.foothold_miss = miss
+        self.touchdowns += (touchdown & self.soft[:, None]).sum(-1)
+        self.misses += miss.sum(-1)
+
     def _update_curriculum(self, ids: torch.Tensor, s: RobotState) -> None:
         ids = ids[~self.on_track[ids]]  # on-track starts do not move the level curriculum
         pool = self.pool
@@ -273,7 +306,11 @@ class LocomotionEnv:
         distance = s.base_pos[ids, 0] - self.spawn_xy[ids, 0]
         commanded = self.commands[ids, 0] * self.cfg.env.termination.episode_s
         track = pool.sparse_end[tiles] - pool.sparse_start[tiles]
-        self.curriculum.update_levels(ids, distance, commanded, track)
+        miss = None
+        if self.soft_model is not None:  # soft episodes: the share of touchdowns over pits; NaN for real tiles
+            share = self.misses[ids] / self.touchdowns[ids].clamp(min=1)
+            miss = torch.where(self.soft[ids], share, torch.full_like(share, float("nan")))
+        self.curriculum.update_levels(ids, distance, commanded, track, miss)
 
     def _read_state(self) -> RobotState:
         b, lay = self.backend, self.backend.sensors
@@ -327,7 +364,7 @@ class LocomotionEnv:
             fall |= s.torso_contact
         fall |= s.base_pos[:, 2] < tc.min_base_height
         if tc.foot_in_pit > 0 and self.pool is not None:
-            fall |= (s.foot_pos[..., 2] < -tc.foot_in_pit).any(-1)
+            fall |= (s.foot_pos[..., 2] < -tc.foot_in_pit).any(-1) & ~self.soft
         return fall
 
     def _critic_obs(self, s: RobotState, clean: torch.Tensor | None = None) -> torch.Tensor:
@@ -383,9 +420,17 @@ class LocomotionEnv:
         qpos = torch.zeros(k, self.backend.nq)
         if self.pool is not None:
             tiles = self.curriculum.sample_tiles(ids)
-            changed = tiles != self.tile[ids]
-            if changed.any():
-                self.backend.set_models(ids[changed], [self.pool.models[int(t)] for t in tiles[changed]])
+            soft = torch.full((k,), self.soft_stage, dtype=torch.bool)
+            changed = (tiles != self.tile[ids]) | (soft != self.soft[ids])
+            to_tile, to_soft = changed & ~soft, changed & soft
+            if to_tile.any():
+                self.backend.set_models(ids[to_tile], [self.pool.models[int(t)] for t in tiles[to_tile]])
+            if to_soft.any():
+                self.backend.set_models(ids[to_soft], [self.soft_model] * int(to_soft.sum()))
+            self.soft[ids] = soft
+            self.last_contact[ids] = False
+            self.touchdowns[ids] = 0.0
+            self.misses[ids] = 0.0
             self.tile[ids] = tiles
             self.spawn_xy[ids] = self.pool.spawn[tiles]
             qpos[:, :2] = self.spawn_xy[ids]
@@ -400,7 +445,7 @@ class LocomotionEnv:
                 hold = self.pool.footholds[t, pick]
                 self.spawn_xy[ids[j]] = hold[:, :2]
                 qpos[j, :2] = hold[:, :2]
-                qpos[j, 2] = hold[:, 2] + self.spawn_height
+                qpos[j, 2] = torch.where(soft[j], 0.0, hold[:, 2]) + self.spawn_height  # soft ground is at 0
         else:
             qpos[:, 2] = self.spawn_height
         qpos[:, 3] = 1.0
@@ -438,6 +483,8 @@ class LocomotionEnv:
             "tile": self.tile.clone(),
             "spawn_xy": self.spawn_xy.clone(),
             "on_track": self.on_track.clone(),
+            "soft": {"soft": self.soft.clone(), "last_contact": self.last_contact.clone(),
+                     "touchdowns": self.touchdowns.clone(), "misses": self.misses.clone(), "iteration": self.iteration},
             "curriculum": self.curriculum.state_dict() if self.curriculum is not None else None,
             "depth": self.depth.state_dict() if self.depth is not None else None,
             "device": self.device.type,
@@ -455,7 +502,13 @@ class LocomotionEnv:
             self.tile = st["tile"].clone()
             self.spawn_xy = st["spawn_xy"].clone()
             self.on_track = st.get("on_track", torch.zeros(self.num_envs, dtype=torch.bool)).clone()
-            self.backend.set_models(torch.arange(self.num_envs), [self.pool.models[int(t)] for t in self.tile])
+            if "soft" in st:
+                so = st["soft"]
+                self.soft, self.last_contact = so["soft"].clone(), so["last_contact"].clone()
+                self.touchdowns, self.misses, self.iteration = so["touchdowns"].clone(), so["misses"].clone(), so["iteration"]
+            self.backend.set_models(torch.arange(self.num_envs),
+                                    [self.soft_model if bool(self.soft[i]) else self.pool.models[int(t)]
+                                     for i, t in enumerate(self.tile.tolist())])
             self.curriculum.load_state_dict(st["curriculum"])
         self.backend.load_state_dict(st["backend"])
         self.gen.set_state(st["gen"])

@@ -82,6 +82,13 @@ def feet_edge(s: RobotState, cfg: RewardConfig) -> torch.Tensor:
     return (s.foot_contact.float() * s.feet_edge).sum(-1)
 
 
+def foothold(s: RobotState, cfg: RewardConfig) -> torch.Tensor:
+    """Soft terrain: touchdowns over a pit of the sparse tile this step (0 elsewhere)."""
+    if s.foothold_miss is None:
+        return torch.zeros(s.base_pos.shape[0])
+    return s.foothold_miss.float().sum(-1)
+
+
 REWARD_FUNCTIONS: dict[str, RewardFn] = {
     "lin_vel_tracking": lin_vel_tracking,
     "ang_vel_tracking": ang_vel_tracking,
@@ -97,6 +104,7 @@ REWARD_FUNCTIONS: dict[str, RewardFn] = {
     "collision": collision,
     "stumble": stumble,
     "feet_edge": feet_edge,
+    "foothold": foothold,
 }
 
 

@@ -35,3 +35,4 @@ class RobotState:
     foot_contact: torch.Tensor  # (N, 4) bool
     foot_pos: torch.Tensor  # (N, 4, 3) world positions of the foot centres
     feet_edge: torch.Tensor  # (N, 4) sum_d omega_d E_d[p_i] at each foot (0 on flat ground)
+    foothold_miss: torch.Tensor | None = None  # (N, 4) bool: soft terrain, a touchdown over a pit of the tile

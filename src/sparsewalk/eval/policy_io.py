@@ -20,7 +20,9 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
     payload = ckpt.load(path)
     cfg: Config = payload["config_obj"]
     # evals, play and export run the policy on the host: so do their envs, whatever device it trained on
-    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, device="cpu"))
+    # evals, play and export run on the host and on the real tiles (no soft-terrain stage)
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, device="cpu"),
+                              env=dataclasses.replace(cfg.env, soft_terrain_iterations=0))
     if preset is not None:
         get_preset(preset)  # unknown names fail here, listing the allowed ones
         if preset != cfg.preset:

@@ -59,13 +59,20 @@ class TerrainCurriculum:
         self.iteration = iteration
 
     def update_levels(self, ids: torch.Tensor, distance: torch.Tensor, commanded: torch.Tensor,
-                      track_length: torch.Tensor) -> None:
+                      track_length: torch.Tensor, miss: torch.Tensor | None = None) -> None:
         """Promote envs that walked more than half the track, demote those that covered less than half the
-        commanded distance; envs promoted past the last level restart at a random level (Rudin et al.)."""
+        commanded distance; envs promoted past the last level restart at a random level (Rudin et al.).
+        ``miss`` (soft terrain, NaN elsewhere): the share of touchdowns over pits, which must also be small to
+        move up, and moves down when large, since nothing falls there."""
         if self.fixed_level >= 0 or not self.cfg.level_curriculum or len(ids) == 0:
             return
         up = distance > track_length / 2
-        down = (distance < commanded * 0.5) & ~up
+        down = distance < commanded * 0.5
+        if miss is not None:
+            soft = ~torch.isnan(miss)
+            up &= ~soft | (miss <= self.cfg.soft_promote_miss)
+            down |= soft & (miss > self.cfg.soft_demote_miss)
+        down &= ~up
         lv = self.level[ids] + up.long() - down.long()
         top = lv >= NUM_LEVELS
         lv = torch.where(top, torch.randint(0, NUM_LEVELS, lv.shape, generator=self.gen), lv)

@@ -10,6 +10,7 @@ batched lookups.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import mujoco
@@ -132,6 +133,15 @@ class TerrainPool:
         self.num_footholds = torch.tensor([len(h) for h in holds])
         self.type_id = torch.tensor([types.index(i.type) for i in self.index])
         self.level = torch.tensor([i.level for i in self.index])
+
+    def soft_model(self, sim: SimConfig) -> mujoco.MjModel:
+        """Soft terrain's physics: the robot on one flat box under the whole tile (every tile's extent), padded
+        to the pool's geom count, so that it steps with the tile models."""
+        length = max(layout.length for layout in self.layouts)
+        width = self.cfg.tile_width
+        flat = dataclasses.replace(self.layouts[0], type="soft", boxes=np.array([[length / 2, 0.0, 0.0, length, width,
+                                                                                   -0.5]]), pit_depth=0.5)
+        return build_tile_model(flat, sim, self.num_boxes)
 
     TENSORS = ("heights", "floor", "sparse_start", "sparse_end", "spawn", "footholds",
                "num_footholds", "type_id", "level")
