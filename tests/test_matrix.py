@@ -81,3 +81,22 @@ def test_crossing_sweep_writes_the_matrix(tiny_run_policy, tmp_path, monkeypatch
     assert m.exists() == png and (f"wrote {m}" in lines) == png
     if png:
         check_png(m)
+
+
+def test_sweep_summary_and_pit_split():
+    from sparsewalk.eval.matrix import pit_split, sweep_summary
+
+    rows = [{"terrain": "gaps", "level": lv, "success_rate": s, "traversal_rate": s, "robots": 10, "tiles": 2,
+             "seed": 1, "per_tile": {"0": {"robots": 5, "success_rate": 1.0, "pit_depth": 0.65},
+                                     "1": {"robots": 5, "success_rate": s, "pit_depth": 0.32}}}
+            for lv, s in [(0, 0.6), (3, 0.2), (9, 0.0)]]
+    assert sweep_summary(rows) == {"gaps": {"min_0_5": 0.2, "at_9": 0.0}}
+    split = pit_split(rows)
+    assert split["deep_success"] == 1.0 and split["deep_tiles"] == 2
+    assert abs(split["shallow_success"] - 0.4) < 1e-9 and split["shallow_tiles"] == 2
+    # a report without pit depths rebuilds the eval's tiles from its seed
+    for r in rows:
+        for v in r["per_tile"].values():
+            del v["pit_depth"]
+    rebuilt = pit_split(rows)
+    assert rebuilt["shallow_tiles"] + rebuilt["deep_tiles"] <= 4

@@ -126,7 +126,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
     per_tile = {}
     for t in tile_of_robot.unique().tolist():
         m = tile_of_robot == t
-        per_tile[int(t)] = {"robots": int(m.sum()), "success_rate": float(success[m].float().mean())}
+        per_tile[int(t)] = {"robots": int(m.sum()), "success_rate": float(success[m].float().mean()),
+                            "pit_depth": float(pool.layouts[int(t)].pit_depth)}
         if mae_count[m].sum() > 0:
             per_tile[int(t)]["mae_cm"] = 100.0 * float(mae_sum[m].sum() / mae_count[m].sum())
     total_td = float(touchdowns.sum())

@@ -123,3 +123,42 @@ def matrix_markdown(rows: list[dict]) -> str:
             out.append(f"| {t} | " + " | ".join(f"{v:.2f}" if np.isfinite(v) else "—" for v in vals) + " |")
         out.append("")
     return "\n".join(out)
+
+
+def sweep_summary(rows: list[dict], easy: int = 5, hard: int = 9) -> dict[str, dict[str, float]]:
+    """Per type: the lowest success over levels 0-``easy`` and the success at level ``hard`` (the campaign's
+    progress table), where those cells were evaluated."""
+    out: dict[str, dict[str, float]] = {}
+    for t in _types(rows):
+        cells = {r["level"]: float(r["success_rate"]) for r in rows if r["terrain"] == t}
+        low = [v for lv, v in cells.items() if lv <= easy]
+        out[t] = {**({f"min_0_{easy}": min(low)} if low else {}), **({f"at_{hard}": cells[hard]} if hard in cells else {})}
+    return out
+
+
+def pit_split(rows: list[dict], max_level: int = 5, shallow: float = 0.4, deep: float = 0.6) -> dict[str, float]:
+    """Success over levels 0-``max_level`` on tiles whose pit is shallower than ``shallow`` and deeper than
+    ``deep`` [m] (Appendix B draws 0.3-0.7 m), robot-weighted, with the tile counts. A report from before the
+    tiles recorded their pit depth has them rebuilt from the eval's seed: the crossing eval's tiles are
+    ``generate(type, level, TerrainConfig(), default_rng(seed))`` drawn in order."""
+    from sparsewalk.config import TerrainConfig
+    from sparsewalk.terrain.generators import generate
+
+    acc = {"shallow": [0.0, 0, 0], "deep": [0.0, 0, 0]}  # successes, robots, tiles
+    for r in rows:
+        if r["level"] > max_level:
+            continue
+        tiles = sorted(r["per_tile"].items(), key=lambda kv: int(kv[0]))
+        if any("pit_depth" not in v for _, v in tiles):
+            rng = np.random.default_rng(r["seed"])
+            pits = [generate(r["terrain"], r["level"], TerrainConfig(), rng).pit_depth for _ in range(int(r["tiles"]))]
+        for t, v in tiles:
+            p = v["pit_depth"] if "pit_depth" in v else pits[int(t)]
+            side = "shallow" if p < shallow else "deep" if p > deep else None
+            if side:
+                a = acc[side]
+                a[0] += v["success_rate"] * v["robots"]
+                a[1] += v["robots"]
+                a[2] += 1
+    return {f"{k}_success": (a[0] / a[1] if a[1] else float("nan")) for k, a in acc.items()} | {
+        f"{k}_tiles": a[2] for k, a in acc.items()}
