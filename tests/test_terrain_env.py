@@ -120,6 +120,25 @@ def test_feet_edge_reward_is_gated_by_contact(terrain_cfg):
     env.close()
 
 
+def test_heightmaps_after_resets_equal_a_full_sample(terrain_cfg):
+    e = terrain_cfg.env
+    cfg = dataclasses.replace(terrain_cfg, env=dataclasses.replace(
+        e, termination=dataclasses.replace(e.termination, episode_s=0.1)))  # resets every 5 steps
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    resets = 0
+    for _ in range(12):
+        r = env.step(0.3 * torch.randn(8, 12, generator=gen))
+        resets += int((r.terminated | r.truncated).sum())
+        s = env.state
+        full = env.sampler.maps(env.tile, s.base_pos, s.rpy[:, 2], s.foot_pos[..., :2])
+        torch.testing.assert_close(env.heightmaps, full, rtol=0, atol=0)
+        torch.testing.assert_close(r.obs["policy"][:, -full.shape[1]:], full, rtol=0, atol=0)
+    assert resets > 0
+    env.close()
+
+
 def test_hmap_gt_trains_and_resumes_exactly(terrain_cfg, tmp_path):
     from sparsewalk.train.trainer import Trainer
 

@@ -267,7 +267,7 @@ class LocomotionEnv:
             if self.curriculum is not None:
                 self._update_curriculum(ended, s)
             self._reset_envs(ended)
-            s = self._read_state()
+            s = self._read_state(map_ids=ended)  # the other envs' heightmaps are those of this step already
             s.foot_contact[ended] = False
         if self.depth is not None:
             self.depth.reset(ended, self.tile, self.backend.qpos)
@@ -312,7 +312,9 @@ class LocomotionEnv:
             miss = torch.where(self.soft[ids], share, torch.full_like(share, float("nan")))
         self.curriculum.update_levels(ids, distance, commanded, track, miss)
 
-    def _read_state(self) -> RobotState:
+    def _read_state(self, map_ids: torch.Tensor | None = None) -> RobotState:
+        """The state of every env; ``map_ids``: only these envs moved since the heightmaps were last sampled
+        (a reset), so only their rows are sampled again (the same values as sampling every env)."""
         b, lay = self.backend, self.backend.sensors
         # copies, also where the backend's state is float32 already (Warp): a later set_state or step must not
         # change a state that was read
@@ -332,7 +334,11 @@ class LocomotionEnv:
             feet_edge = torch.zeros(n, 4)
         rpy = roll_pitch_yaw(quat)
         if self.need_heightmaps:
-            self.heightmaps = self.sampler.maps(self.tile, qpos[:, :3], rpy[:, 2], foot_pos[..., :2])
+            if map_ids is None or self.heightmaps is None:
+                self.heightmaps = self.sampler.maps(self.tile, qpos[:, :3], rpy[:, 2], foot_pos[..., :2])
+            else:
+                i = map_ids
+                self.heightmaps[i] = self.sampler.maps(self.tile[i], qpos[i, :3], rpy[i, 2], foot_pos[i, :, :2])
         return RobotState(
             base_pos=qpos[:, :3],
             base_quat=quat,
