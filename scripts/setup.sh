@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Installs everything sparsewalk needs on a fresh Debian/Ubuntu machine:
 #   - the EGL/OSMesa libraries MuJoCo's offscreen renderer uses (videos, depth oracle), via apt when root;
-#   - the package itself (editable), with the test extra when called as `setup.sh test`, the gpu extra
-#     (mujoco-warp, warp-lang) as `setup.sh gpu`.
+#   - the package itself (editable), with the test extra (plus the gpu and rsl_rl extras its tests use) when
+#     called as `setup.sh test`, the gpu extra (mujoco-warp, warp-lang) as `setup.sh gpu`.
 # torch is pinned to 2.13.0 in pyproject.toml (a local CPU wheel on the project's machines).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,6 +22,6 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 
 extra=""
-[ "${1:-}" = "test" ] && extra="[test,gpu]"  # the Warp parity tests run on Warp's CPU device
+[ "${1:-}" = "test" ] && extra="[test,gpu,rsl_rl]"  # the Warp parity tests run on Warp's CPU device; rsl-rl-lib for tests/test_rsl_rl.py
 [ "${1:-}" = "gpu" ] && extra="[gpu]"        # MuJoCo Warp for --sim.backend warp
 python -m pip install -q -e ".${extra}"

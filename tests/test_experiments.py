@@ -67,3 +67,31 @@ def test_unknown_presets_in_the_suite_are_refused(tmp_path, capsys):
     assert main(["experiment", "ablations", "--budget", "10", "--presets", "proposed,walker",
                  "--out-dir", str(tmp_path)]) == 2
     assert "walker" in capsys.readouterr().err
+
+
+def test_tiny_recipe_comparison_runs_resumes_and_writes_its_figures(tmp_path, capsys):
+    from sparsewalk.cli import main
+
+    out = tmp_path / "recipes"
+    # 4 envs x 24 steps = 96 env steps an iteration: a budget of 288 is 3 iterations, 1 of them soft
+    args = ["experiment", "recipes", "--budget", "288", "--out-dir", str(out), "--num-envs", "4", "--levels", "0",
+            "--robots", "2", "--tiles", "1", "--soft-fraction", "0.4", "--eval-episode-s", "0.5", "--quiet"]
+    assert main(args) == 0
+    soft = json.loads((out / "soft" / "config.json").read_text())
+    assert soft["env"]["soft_terrain_iterations"] == 1 and soft["train"]["max_iterations"] == 3
+    prog = json.loads((out / "progressive" / "config.json").read_text())
+    assert prog["env"]["soft_terrain_iterations"] == 0 and prog["env"]["terrain"] == "mixed"
+    for r in ("progressive", "soft"):
+        rows = json.loads((out / r / "crossing_report.json").read_text())["results"]
+        assert len(rows) == 5 and all(x["env_steps"] == 288 for x in rows)
+        assert (out / r / "crossing_report_matrix.png").stat().st_size > 1000
+    text = (out / "index.md").read_text()
+    assert "levels.png" in text and "## soft" in text and "--budget 288" in text
+    assert (out / "levels.png").stat().st_size > 1000
+    stamp = (out / "soft" / "crossing_report.json").stat().st_mtime
+    assert main(args) == 0  # done runs are skipped
+    assert (out / "soft" / "crossing_report.json").stat().st_mtime == stamp
+    capsys.readouterr()
+    assert main([*args, "--recipes", "nope"]) == 2 and "allowed a comma-separated subset" in capsys.readouterr().err
+    assert main([*args[:3], "96", *args[4:]]) == 2  # 1 iteration leaves no room for a soft stage
+    assert "soft-fraction" in capsys.readouterr().err

@@ -32,7 +32,8 @@ commands:
   average average the policy weights of several checkpoints of one run into one slim checkpoint
   deploy  run an exported policy at 50 Hz on a robot adapter (sim, replay), with the safety checks
   sim2sim score an exported policy on a differently set-up simulation; last line: success_rate=...
-  experiment  `experiment ablations`: train and evaluate the paper's ablation suite (resumable)
+  experiment  `experiment ablations`: train and evaluate the paper's ablation suite; `experiment recipes`:
+              compare training recipes of the teacher at one budget (both resumable)
   report  a Markdown report with figures from evaluated runs
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
@@ -49,6 +50,10 @@ class TrainCommand:
     normalisers, RNG and env states). Only --train.max-iterations may differ from the saved config."""
     quiet: bool = False
     """Hide the progress bar."""
+    algo: Literal["sparsewalk", "rsl_rl"] = "sparsewalk"
+    """'sparsewalk': our PPO (every preset). 'rsl_rl': rsl-rl-lib's PPO through its OnPolicyRunner (MLP
+    presets only; `pip install 'sparsewalk[rsl_rl]'`): the run dir also gets rsl_rl's model_<it>.pt, which
+    --resume continues from, and a policy.pt for eval, play and export (docs/rsl_rl.md)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -314,6 +319,40 @@ class AblationsCommand:
 
 
 @dataclass(frozen=True, kw_only=True)
+class RecipesCommand:
+    """Train the teacher (hmap_gt) with each training recipe at the same env-step budget, on all four terrain
+    types with the progressive curriculum, one run after another; sweep each (type x level) and write the
+    comparison (OUT_DIR/index.md: mean training level per type against env steps, success matrices).
+    Finished runs are skipped and an interrupted one resumes."""
+
+    budget: int
+    """Env steps per recipe (rounded up to whole PPO iterations)."""
+    recipes: str = "progressive,soft"
+    """Comma-separated recipes: progressive (the paper's curriculum on the real tiles), soft (soft terrain for
+    the first --soft-fraction of the budget, then the real tiles)."""
+    out_dir: str = "experiments/recipes"
+    """Experiment directory: one run dir per recipe, recipes.json and index.md."""
+    num_envs: int = 1024
+    """Parallel envs of every run."""
+    seed: int = 0
+    """Seed of every run (training and eval)."""
+    init_from: str = ""
+    """Warm start every recipe from this policy (the same start for all)."""
+    soft_fraction: float = 0.5
+    """Share of the budget on soft terrain (recipe soft)."""
+    levels: str = "0,1,2,3,4,5,6,7,8,9"
+    """Comma-separated levels of the sweep."""
+    robots: int = 100
+    """Sweep robots per type and level."""
+    tiles: int = 4
+    """Sweep tiles per type and level."""
+    eval_episode_s: float = 20.0
+    """Sweep episode length [s] (shorter only for smoke tests)."""
+    quiet: bool = False
+    """Hide the progress bars."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class ReportCommand:
     """Write a Markdown report (index.md with PNG figures) from training runs that have crossing evals."""
 
@@ -404,6 +443,16 @@ def _train(argv: list[str]) -> int:
     base = get_preset(_preset_from_argv(argv))
     cmd = tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train")
     get_preset(cmd.cfg.preset)
+    if cmd.algo == "rsl_rl":
+        from sparsewalk.integrations import IntegrationUnavailable
+
+        try:  # rsl-rl-lib missing, or outside the supported versions
+            from sparsewalk.integrations.rsl_rl import train_rsl_rl
+
+            train_rsl_rl(cmd.cfg, resume=cmd.resume, quiet=cmd.quiet)
+        except IntegrationUnavailable as e:
+            raise ConfigError(f"--algo rsl_rl: {e}") from None
+        return 0
     from sparsewalk.train import distributed
     from sparsewalk.train.trainer import make_trainer
 
@@ -843,13 +892,42 @@ def _export_untrained(preset: str, out: Path) -> Path:
     return export_onnx(PaperPolicy.from_config(cfg), cfg, out)
 
 
+def _levels(text: str) -> tuple[int, ...]:
+    try:
+        levels = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError(f"invalid --levels {text!r}: allowed comma-separated integers 0-9") from None
+    if not levels or any(not 0 <= lv <= 9 for lv in levels):
+        raise ConfigError(f"invalid --levels {text!r}: allowed comma-separated integers 0-9")
+    return levels
+
+
+def _recipes(argv: list[str]) -> int:
+    cmd = tyro.cli(RecipesCommand, args=argv, prog="sparsewalk experiment recipes")
+    from sparsewalk.experiments import RECIPES, RecipeSettings, run_recipes
+
+    recipes = tuple(r.strip() for r in cmd.recipes.split(",") if r.strip())
+    if not recipes or any(r not in RECIPES for r in recipes):
+        raise ConfigError(f"invalid --recipes {cmd.recipes!r}: allowed a comma-separated subset of {list(RECIPES)}")
+    if cmd.budget <= 0 or cmd.num_envs <= 0 or cmd.robots <= 0 or cmd.tiles <= 0 or cmd.eval_episode_s <= 0:
+        raise ConfigError("invalid recipes option: --budget, --num-envs, --robots, --tiles and --eval-episode-s "
+                          "must be > 0")
+    settings = RecipeSettings(cmd.budget, cmd.num_envs, cmd.seed, _levels(cmd.levels), cmd.robots, cmd.tiles,
+                              cmd.init_from, cmd.soft_fraction, eval_episode_s=cmd.eval_episode_s)
+    done = run_recipes(cmd.out_dir, settings, recipes, quiet=cmd.quiet)
+    print(f"{len(done)} recipes done in {cmd.out_dir}; comparison: {Path(cmd.out_dir) / 'index.md'}")
+    return 0
+
+
 def _experiment(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: sparsewalk experiment ablations --budget ENV_STEPS [OPTIONS]\n\n"
-              "`sparsewalk experiment ablations --help` documents its options.")
+        print("usage: sparsewalk experiment {ablations,recipes} --budget ENV_STEPS [OPTIONS]\n\n"
+              "`sparsewalk experiment ablations --help` and `... recipes --help` document their options.")
         return 0 if argv else 2
+    if argv[0] == "recipes":
+        return _recipes(argv[1:])
     if argv[0] != "ablations":
-        raise ConfigError(f"unknown experiment {argv[0]!r}: allowed ['ablations']")
+        raise ConfigError(f"unknown experiment {argv[0]!r}: allowed ['ablations', 'recipes']")
     cmd = tyro.cli(AblationsCommand, args=argv[1:], prog="sparsewalk experiment ablations")
     from sparsewalk.experiments import SUITE, SuiteSettings, run_suite
 
@@ -857,11 +935,8 @@ def _experiment(argv: list[str]) -> int:
     unknown = [p for p in presets if p not in SUITE]
     if unknown or not presets:
         raise ConfigError(f"invalid --presets {cmd.presets!r}: allowed a comma-separated subset of {list(SUITE)}")
-    try:
-        levels = tuple(int(x) for x in cmd.levels.split(","))
-    except ValueError:
-        raise ConfigError(f"invalid --levels {cmd.levels!r}: allowed comma-separated integers 0-9") from None
-    if any(not 0 <= lv <= 9 for lv in levels) or cmd.budget <= 0 or cmd.num_envs <= 0 or cmd.robots <= 0 \
+    levels = _levels(cmd.levels)
+    if cmd.budget <= 0 or cmd.num_envs <= 0 or cmd.robots <= 0 \
             or cmd.tiles <= 0:
         raise ConfigError("invalid ablations option: --levels 0-9, --budget, --num-envs, --robots and --tiles >= 1")
     if cmd.variants <= 0 or cmd.eval_episode_s <= 0:

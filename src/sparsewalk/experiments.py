@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -44,16 +45,33 @@ class SuiteSettings:
 def run_suite(out_dir: str | Path, settings: SuiteSettings, presets: tuple[str, ...] = SUITE,
               quiet: bool = False) -> list[Path]:
     """Train and evaluate every preset one after another; done runs are skipped, interrupted ones resume."""
+    for p in presets:
+        get_preset(p)  # unknown names fail here, listing the allowed ones
+    configs = {}
+    for name in presets:
+        base = get_preset(name)
+        configs[name] = dataclasses.replace(base, env=dataclasses.replace(
+            base.env, num_envs=settings.num_envs,
+            curriculum=dataclasses.replace(base.env.curriculum, variants=settings.variants)))
+    command = (f"sparsewalk experiment ablations --budget {settings.budget} --num-envs {settings.num_envs} "
+               f"--seed {settings.seed}")
+    return _train_and_evaluate(Path(out_dir), "suite.json", dataclasses.asdict(settings), configs, settings,
+                               "ablation suite", command, quiet)
+
+
+def _train_and_evaluate(out: Path, meta_name: str, wanted: dict, configs: dict, settings, desc: str, command: str,
+                        quiet: bool) -> list[Path]:
+    """Train every config to the settings' budget under ``out/<name>`` and sweep it; a run with its crossing
+    report is done and skipped, one with a checkpoint resumes. ``out/<meta_name>`` keeps the settings, and a
+    resumed experiment must use the same ones."""
     from sparsewalk.eval.crossing import evaluate_crossing, write_crossing
+    from sparsewalk.eval.matrix import matrix_path, plot_matrix
     from sparsewalk.eval.policy_io import deterministic_actor, load_policy
     from sparsewalk.train.trainer import CHECKPOINT, make_trainer
 
-    for p in presets:
-        get_preset(p)  # unknown names fail here, listing the allowed ones
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    meta = out / "suite.json"
-    wanted = dataclasses.asdict(settings) | {"levels": list(settings.levels)}
+    meta = out / meta_name
+    wanted = {k: (list(v) if isinstance(v, tuple) else v) for k, v in wanted.items()}
     if meta.exists():
         saved = json.loads(meta.read_text())
         diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
@@ -63,7 +81,7 @@ def run_suite(out_dir: str | Path, settings: SuiteSettings, presets: tuple[str, 
     else:
         meta.write_text(json.dumps(wanted, indent=2) + "\n")
     done = []
-    bar = tqdm(presets, desc="ablation suite", unit="run", disable=quiet)
+    bar = tqdm(list(configs), desc=desc, unit="run", disable=quiet)
     for name in bar:
         bar.set_postfix_str(name)
         run = out / name
@@ -71,11 +89,8 @@ def run_suite(out_dir: str | Path, settings: SuiteSettings, presets: tuple[str, 
         if report.exists():
             done.append(run)
             continue
-        base = get_preset(name)
-        cfg = dataclasses.replace(
-            base, env=dataclasses.replace(base.env, num_envs=settings.num_envs, curriculum=dataclasses.replace(
-                base.env.curriculum, variants=settings.variants)),
-            train=dataclasses.replace(base.train, run_dir=str(run), seed=settings.seed))
+        cfg = configs[name]
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, run_dir=str(run), seed=settings.seed))
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, max_iterations=settings.iterations(cfg)))
         t0 = time.time()
         trainer = make_trainer(cfg, resume=(run / CHECKPOINT).exists(), quiet=quiet)
@@ -87,14 +102,124 @@ def run_suite(out_dir: str | Path, settings: SuiteSettings, presets: tuple[str, 
                                   seed=settings.seed + 1, progress=not quiet, episode_s=settings.eval_episode_s)
                 for t in SPARSE for lv in settings.levels]
         for r in rows:
-            r["command"] = (f"sparsewalk experiment ablations --budget {settings.budget} --num-envs "
-                            f"{settings.num_envs} --seed {settings.seed}")
+            r["command"] = command
             r["checkpoint"] = str(run / "policy.pt")
             r["env_steps"] = trainer.env_steps
             r["suite_wall_s"] = time.time() - t0
-        write_crossing(rows, run / "crossing_report", str(run / "policy.pt"))
+        jp, _ = write_crossing(rows, run / "crossing_report", str(run / "policy.pt"))
+        plot_matrix(rows, matrix_path(jp), f"{name}: {run / 'policy.pt'}")
         done.append(run)
     return done
+
+
+# -- recipes (issue 23): how many env steps a training recipe needs to climb the levels -----------------------
+RECIPES = ("progressive", "soft")
+"""progressive: the paper's progressive curriculum on the real tiles from the start; soft: the same with soft
+terrain (BeamDojo's stage 1) for the first ``soft_fraction`` of the budget, then the real tiles."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RecipeSettings:
+    budget: int
+    num_envs: int = 1024
+    seed: int = 0
+    levels: tuple[int, ...] = tuple(range(10))
+    robots: int = 100
+    tiles: int = 4
+    init_from: str = ""
+    soft_fraction: float = 0.5
+    variants: int = 4
+    eval_episode_s: float = 20.0
+
+    def iterations(self, cfg) -> int:
+        return max(1, math.ceil(self.budget / (self.num_envs * cfg.ppo.num_steps)))
+
+
+def recipe_base(settings: RecipeSettings):
+    """The teacher (``hmap_gt``) as the campaign trains it (checkpoints/README.md): mixed terrain with the
+    progressive curriculum ramping over the first 300 iterations, forward commands 0.4-1.0 m/s steered back to
+    the track, a quarter of the episodes started on the track, 3 PPO epochs, a foot in a pit ends training
+    episodes."""
+    base = get_preset("hmap_gt")
+    e = base.env
+    return dataclasses.replace(
+        base,
+        env=dataclasses.replace(
+            e, num_envs=settings.num_envs,
+            commands=dataclasses.replace(e.commands, lin_vel_x=(0.4, 1.0), heading_gain=1.0),
+            curriculum=dataclasses.replace(e.curriculum, spawn_on_track=0.25, progress_start=0, progress_end=300,
+                                           variants=settings.variants),
+            termination=dataclasses.replace(e.termination, foot_in_pit=0.15)),
+        ppo=dataclasses.replace(base.ppo, epochs=3),
+        train=dataclasses.replace(base.train, init_from=settings.init_from))
+
+
+def recipe_config(name: str, settings: RecipeSettings):
+    if name not in RECIPES:
+        raise ConfigError(f"unknown recipe {name!r}: allowed {list(RECIPES)}")
+    cfg = recipe_base(settings)
+    if name == "soft":
+        n = int(settings.soft_fraction * settings.iterations(cfg))
+        if not 0 < n < settings.iterations(cfg):
+            raise ConfigError(f"invalid --soft-fraction {settings.soft_fraction}: the soft stage must be at least "
+                              f"one iteration and end before the budget's {settings.iterations(cfg)} iterations")
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, soft_terrain_iterations=n))
+    return cfg
+
+
+def run_recipes(out_dir: str | Path, settings: RecipeSettings, recipes: tuple[str, ...] = RECIPES,
+                quiet: bool = False) -> list[Path]:
+    """Train the teacher with every recipe at the same budget, one after another, sweep each, and write the
+    comparison (``out_dir/index.md``); done runs are skipped, an interrupted one resumes."""
+    configs = {name: recipe_config(name, settings) for name in recipes}
+    command = (f"sparsewalk experiment recipes --budget {settings.budget} --num-envs {settings.num_envs} "
+               f"--seed {settings.seed}" + (f" --init-from {settings.init_from}" if settings.init_from else ""))
+    done = _train_and_evaluate(Path(out_dir), "recipes.json", dataclasses.asdict(settings), configs, settings,
+                               "recipes", command, quiet)
+    write_recipe_comparison(done, Path(out_dir), command)
+    return done
+
+
+def write_recipe_comparison(run_dirs: list[Path], out: Path, command: str) -> Path:
+    """``out/index.md``: the mean terrain level per type against env steps for every recipe, and each
+    recipe's crossing success matrix at the end."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sparsewalk.eval.matrix import matrix_markdown, matrix_path, sweep_summary
+
+    runs = [_load_run(Path(p)) for p in run_dirs]
+    out.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, len(SPARSE), figsize=(3.6 * len(SPARSE), 3.2), squeeze=False, sharey=True)
+    for ax, t in zip(axes[0], SPARSE):
+        for k, r in enumerate(runs):
+            ms = [m for m in r["metrics"] if f"terrain/level_{t}" in m]
+            ax.plot([m["env_steps"] / 1e6 for m in ms], [m[f"terrain/level_{t}"] for m in ms], color=f"C{k}",
+                    label=r["dir"].name)
+        ax.set_title(t, fontsize=9)
+        ax.set_xlabel("env steps [M]")
+    axes[0][0].set_ylabel("mean training level")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "levels.png", dpi=100)
+    plt.close(fig)
+    md = ["# Training recipes: terrain levels reached per env step", "", f"Command: `{command}`.", "",
+          "![mean training level per type](levels.png)", ""]
+    for r in runs:
+        steps = r["metrics"][-1].get("env_steps", 0) if r["metrics"] else 0
+        png = matrix_path(r["dir"] / "crossing_report.json")
+        rel = os.path.relpath(png, out)
+        md += [f"## {r['dir'].name} ({steps:,} env steps)", "", f"![{r['dir'].name}]({rel})", "",
+               matrix_markdown(r["rows"]), ""]
+        md += ["| type | lowest success, levels 0-5 | success at level 9 |", "| --- | --- | --- |"]
+        for t, v in sweep_summary(r["rows"]).items():
+            md.append(f"| {t} | {v.get('min_0_5', float('nan')):.2f} | {v.get('at_9', float('nan')):.2f} |")
+        md.append("")
+    index = out / "index.md"
+    index.write_text("\n".join(md))
+    return index
 
 
 # -- report ------------------------------------------------------------------------------------------
