@@ -277,14 +277,7 @@ def _refuse(cfg: Config) -> None:
 
 def _terrain_stats(env: LocomotionEnv) -> dict[str, float]:
     cur = env.curriculum
-    if cur is None:
-        return {}
-    out = {"terrain/level_mean": cur.level.float().mean().item()}
-    for name, t in cur.type_ids.items():
-        m = cur.type == t
-        if m.any() and name != "flat":
-            out[f"terrain/level_{name}"] = cur.level[m].float().mean().item()
-    return out
+    return {} if cur is None else cur.level_stats()
 
 
 def save_policy(runner: OnPolicyRunner, cfg: Config, path: Path, iteration: int, wall_time: float) -> None:

@@ -102,6 +102,15 @@ class TerrainCurriculum:
         v = torch.randint(0, self.variants, (len(ids),), generator=self.gen)
         return self.table[self.type[ids], self.level[ids], v]
 
+    def level_stats(self) -> dict[str, float]:
+        """Mean level of the envs on each sparse tile type (and overall), for the logs."""
+        out = {"terrain/level_mean": self.level.float().mean().item()}
+        for name, t in self.type_ids.items():
+            m = self.type == t
+            if m.any() and name != "flat":
+                out[f"terrain/level_{name}"] = self.level[m].float().mean().item()
+        return out
+
     def state_dict(self) -> dict:
         return {"type": self.type.clone(), "level": self.level.clone(), "iteration": self.iteration}
 

@@ -316,14 +316,7 @@ class Trainer:
     def terrain_stats(self) -> dict[str, float]:
         """Mean curriculum level of the envs on each tile type (and overall), for the logs."""
         cur = self.env.curriculum
-        if cur is None:
-            return {}
-        out = {"terrain/level_mean": cur.level.float().mean().item()}
-        for name, t in cur.type_ids.items():
-            m = cur.type == t
-            if m.any() and name != "flat":
-                out[f"terrain/level_{name}"] = cur.level[m].float().mean().item()
-        return out
+        return {} if cur is None else cur.level_stats()
 
     # -- the loop ----------------------------------------------------------------------------------
     def learn(self) -> None:
