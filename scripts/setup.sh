@@ -22,6 +22,6 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 
 extra=""
-[ "${1:-}" = "test" ] && extra="[test,gpu,rsl_rl]"  # the Warp parity tests run on Warp's CPU device; rsl-rl-lib for tests/test_rsl_rl.py
+[ "${1:-}" = "test" ] && extra="[test,gpu,rsl-rl]"  # the Warp parity tests run on Warp's CPU device; rsl-rl-lib for tests/test_rsl_rl.py
 [ "${1:-}" = "gpu" ] && extra="[gpu]"        # MuJoCo Warp for --sim.backend warp
 python -m pip install -q -e ".${extra}"

@@ -16,7 +16,7 @@ from sparsewalk.cli import main
 from sparsewalk.config import ConfigError, get_preset
 from sparsewalk.integrations import IntegrationUnavailable
 
-MISSING = "rsl_rl integration needs rsl-rl-lib: pip install 'sparsewalk[rsl_rl]'"
+MISSING = "rsl_rl integration needs rsl-rl-lib: pip install 'sparsewalk[rsl-rl]'"
 MODULE = "sparsewalk.integrations.rsl_rl"
 
 

@@ -52,7 +52,7 @@ class TrainCommand:
     """Hide the progress bar."""
     algo: Literal["sparsewalk", "rsl_rl"] = "sparsewalk"
     """'sparsewalk': our PPO (every preset). 'rsl_rl': rsl-rl-lib's PPO through its OnPolicyRunner (MLP
-    presets only; `pip install 'sparsewalk[rsl_rl]'`): the run dir also gets rsl_rl's model_<it>.pt, which
+    presets only; `pip install 'sparsewalk[rsl-rl]'`): the run dir also gets rsl_rl's model_<it>.pt, which
     --resume continues from, and a policy.pt for eval, play and export (docs/rsl_rl.md)."""
 
 

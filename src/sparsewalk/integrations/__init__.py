@@ -1,5 +1,5 @@
 """Optional bridges to other RL libraries. The core never imports this package; each module here needs its
-own extra (``pip install 'sparsewalk[rsl_rl]'`` for :mod:`sparsewalk.integrations.rsl_rl`)."""
+own extra (``pip install 'sparsewalk[rsl-rl]'`` for :mod:`sparsewalk.integrations.rsl_rl`)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 through rsl_rl's ``OnPolicyRunner`` that writes a ``policy.pt`` which ``sparsewalk eval``, ``play`` and
 ``export`` accept (docs/rsl_rl.md).
 
-Needs the ``rsl_rl`` extra (``pip install 'sparsewalk[rsl_rl]'``, rsl-rl-lib >=6.1,<7). Importing this module
+Needs the ``rsl_rl`` extra (``pip install 'sparsewalk[rsl-rl]'``, rsl-rl-lib >=6.1,<7). Importing this module
 without it, or with an rsl-rl-lib outside that range, raises :class:`IntegrationUnavailable`.
 """
 
@@ -27,7 +27,7 @@ from sparsewalk.integrations import IntegrationUnavailable
 SUPPORTED = ">=6.1,<7"
 """The rsl-rl-lib versions this module is written and tested against (the ``rsl_rl`` extra's range)."""
 _LOWEST, _BELOW = (6, 1), (7, 0)
-MISSING = "rsl_rl integration needs rsl-rl-lib: pip install 'sparsewalk[rsl_rl]'"
+MISSING = "rsl_rl integration needs rsl-rl-lib: pip install 'sparsewalk[rsl-rl]'"
 
 
 def installed_version() -> str | None:
@@ -45,14 +45,14 @@ def check_version(version: str | None = None) -> str:
     if version is None:
         raise IntegrationUnavailable(
             f"rsl_rl imports, but no rsl-rl-lib distribution is installed, so its version is unknown: the "
-            f"integration supports rsl-rl-lib {SUPPORTED}; pip install 'sparsewalk[rsl_rl]'")
+            f"integration supports rsl-rl-lib {SUPPORTED}; pip install 'sparsewalk[rsl-rl]'")
     m = re.match(r"(\d+)(?:\.(\d+))?", version)
     parsed = (int(m.group(1)), int(m.group(2) or 0)) if m else None
     if parsed is None or not (_LOWEST <= parsed < _BELOW):
         raise IntegrationUnavailable(
             f"rsl-rl-lib {version} is installed, but the rsl_rl integration supports rsl-rl-lib {SUPPORTED} "
             f"(its VecEnv, runner config and checkpoints differ between major versions): "
-            f"pip install 'sparsewalk[rsl_rl]' (or 'rsl-rl-lib{SUPPORTED}')")
+            f"pip install 'sparsewalk[rsl-rl]' (or 'rsl-rl-lib{SUPPORTED}')")
     return version
 
 
