@@ -47,7 +47,7 @@ def test_the_core_does_not_import_rsl_rl():
 def test_a_missing_rsl_rl_lib_says_how_to_install_it(monkeypatch, tmp_path, capsys):
     monkeypatch.setitem(sys.modules, "rsl_rl", None)  # `import rsl_rl` now fails, installed or not
     monkeypatch.delitem(sys.modules, MODULE, raising=False)
-    with pytest.raises(ImportError, match=r"rsl_rl integration needs rsl-rl-lib: pip install 'sparsewalk\[rsl_rl\]'"):
+    with pytest.raises(ImportError, match=r"rsl_rl integration needs rsl-rl-lib: pip install 'sparsewalk\[rsl-rl\]'"):
         importlib.import_module(MODULE)
     with pytest.raises(IntegrationUnavailable):
         importlib.import_module(MODULE)
