@@ -310,6 +310,31 @@ def test_level_curriculum_promotes_and_demotes():
     assert fixed.level.tolist() == [7, 7]
 
 
+def test_each_type_keeps_its_own_level():
+    from sparsewalk.terrain.curriculum import TerrainCurriculum
+
+    class Pool:
+        types = ("stepping_stones_low", "gaps")
+        cell = {t: {lv: [2 * lv + i] for lv in range(NUM_LEVELS)} for i, t in enumerate(types)}
+
+    cfg = CurriculumConfig()
+    cur = TerrainCurriculum(cfg, Pool(), 2, "stepping_stones_low", -1, torch.Generator().manual_seed(0))
+    ids = torch.arange(2)
+    cur.sample_tiles(ids)
+    cur.level[:] = 7  # reached level 7 on stones
+    cur.mode = "gaps"
+    cur.sample_tiles(ids)  # now sent to gaps: its gaps level is its first one, not 7
+    assert cur.level.tolist() == cur.levels[:, 1].tolist() and (cur.level != 7).all()
+    cur.level[:] = 2
+    cur.mode = "stepping_stones_low"
+    cur.sample_tiles(ids)  # back on stones at 7; gaps keeps 2
+    assert cur.level.tolist() == [7, 7] and cur.levels[:, 1].tolist() == [2, 2]
+    st = cur.state_dict()
+    del st["levels"]  # a checkpoint from before
+    cur.load_state_dict(st)
+    assert cur.levels.tolist() == [[7, 7], [7, 7]]
+
+
 def test_progressive_curriculum():
     cfg = CurriculumConfig(p_max=0.6, progress_start=100, progress_end=300, class_weights=(0.5, 0.25, 0.25))
     assert p_prog(0, cfg) == 0.0 and p_prog(100, cfg) == 0.0

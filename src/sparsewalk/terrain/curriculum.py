@@ -46,6 +46,10 @@ class TerrainCurriculum:
             self.level = torch.full((n,), fixed_level, dtype=torch.long)
         else:
             self.level = torch.randint(0, cfg.max_init_level + 1, (n,), generator=gen)
+        self.levels = self.level[:, None].repeat(1, len(pool.types))
+        """(N, types): the level each env has reached on each tile type; ``level`` is that of its current type.
+        An env sent to another type at a reset continues there at its own level for that type, not at the level
+        it reached elsewhere."""
         # cell lookup: (types, levels, variants) -> pool index
         V = max(len(ids) for per_level in pool.cell.values() for ids in per_level.values())
         self.variants = V
@@ -98,7 +102,9 @@ class TerrainCurriculum:
 
     def sample_tiles(self, ids: torch.Tensor) -> torch.Tensor:
         """Draw types (and a random variant) for ``ids``; returns their pool indices."""
+        self.levels[ids, self.type[ids]] = self.level[ids]
         self.sample_types(ids)
+        self.level[ids] = self.levels[ids, self.type[ids]]
         v = torch.randint(0, self.variants, (len(ids),), generator=self.gen)
         return self.table[self.type[ids], self.level[ids], v]
 
@@ -112,7 +118,10 @@ class TerrainCurriculum:
         return out
 
     def state_dict(self) -> dict:
-        return {"type": self.type.clone(), "level": self.level.clone(), "iteration": self.iteration}
+        return {"type": self.type.clone(), "level": self.level.clone(), "levels": self.levels.clone(),
+                "iteration": self.iteration}
 
     def load_state_dict(self, st: dict) -> None:
         self.type, self.level, self.iteration = st["type"].clone(), st["level"].clone(), st["iteration"]
+        # a checkpoint from before the per-type levels: every type starts at the env's one level
+        self.levels = st["levels"].clone() if "levels" in st else self.level[:, None].repeat(1, len(self.pool.types))
