@@ -27,6 +27,11 @@ SPARSE = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepp
 PAPER_ROBOTS, PAPER_TILES = 500, 10
 
 
+def budget_iterations(budget: int, num_envs: int, cfg) -> int:
+    """PPO iterations that reach ``budget`` env steps (rounded up to a whole iteration)."""
+    return max(1, math.ceil(budget / (num_envs * cfg.ppo.num_steps)))
+
+
 @dataclasses.dataclass(frozen=True)
 class SuiteSettings:
     budget: int
@@ -39,7 +44,7 @@ class SuiteSettings:
     eval_episode_s: float = 20.0
 
     def iterations(self, cfg) -> int:
-        return max(1, math.ceil(self.budget / (self.num_envs * cfg.ppo.num_steps)))
+        return budget_iterations(self.budget, self.num_envs, cfg)
 
 
 def run_suite(out_dir: str | Path, settings: SuiteSettings, presets: tuple[str, ...] = SUITE,
@@ -132,7 +137,7 @@ class RecipeSettings:
     eval_episode_s: float = 20.0
 
     def iterations(self, cfg) -> int:
-        return max(1, math.ceil(self.budget / (self.num_envs * cfg.ppo.num_steps)))
+        return budget_iterations(self.budget, self.num_envs, cfg)
 
 
 def recipe_base(settings: RecipeSettings):
