@@ -222,7 +222,7 @@ class LocomotionEnv:
         self.episode_length += 1
 
         s = self._read_state()
-        if self.soft_model is not None:
+        if self.soft_model is not None and bool(self.soft.any()):  # nothing to count once stage 2 has begun
             self._foothold_misses(s)
         reward, terms = compute_rewards(s, ec.rewards, self.rewards, self.dt)
         terminated = self._terminated(s)
