@@ -27,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from sparsewalk.config import ConfigError
+
 try:
     import numba
 except ImportError:  # numba is optional: the torch path gives the same codes
@@ -45,8 +47,9 @@ INDEX_CELLS = 2
 _TOUCH = 1e-6  # boxes whose sides are this close share that side
 
 
-class EdgeMaskError(ValueError):
-    """A tile whose edge masks cannot be computed (a degenerate box)."""
+class EdgeMaskError(ConfigError):
+    """A tile whose edge masks cannot be computed (a degenerate box); a ConfigError, so the command line
+    reports it as a bad terrain setting rather than a traceback."""
 
 
 @dataclass(frozen=True)
