@@ -95,3 +95,33 @@ def test_tiny_recipe_comparison_runs_resumes_and_writes_its_figures(tmp_path, ca
     assert main([*args, "--recipes", "nope"]) == 2 and "allowed a comma-separated subset" in capsys.readouterr().err
     assert main([*args[:3], "96", *args[4:]]) == 2  # 1 iteration leaves no room for a soft stage
     assert "soft-fraction" in capsys.readouterr().err
+
+
+def test_tiny_referee_trains_both_ppos_evaluates_and_plots(tmp_path, capsys):
+    pytest.importorskip("rsl_rl")
+    from sparsewalk.cli import main
+
+    out = tmp_path / "referee"
+    # 8 envs x 24 steps = 192 env steps an iteration: a budget of 384 is 2 iterations of each PPO
+    args = ["experiment", "referee", "--budget", "384", "--out-dir", str(out), "--num-envs", "8",
+            "--episodes", "4", "--eval-episode-s", "0.5", "--seed", "3", "--quiet"]
+    assert main(args) == 0
+    for algo in ("sparsewalk", "rsl_rl"):
+        cfg = json.loads((out / algo / "config.json").read_text())
+        assert cfg["train"]["seed"] == 3 and cfg["train"]["max_iterations"] == 2 and cfg["env"]["num_envs"] == 8
+        rep = json.loads((out / algo / "eval_report.json").read_text())
+        assert rep["env_steps"] == 384 and rep["episodes"] == 4 and rep["algo"] == algo
+        assert 0.0 <= rep["fall_rate"] <= 1.0 and rep["vx_err"] >= 0.0
+        steps = [json.loads(x)["env_steps"] for x in (out / algo / "metrics.jsonl").read_text().splitlines()]
+        assert steps == [192, 384]
+    text = (out / "index.md").read_text()
+    assert "referee.png" in text and "rsl-rl-lib PPO" in text and "--budget 384" in text
+    assert (out / "referee.png").stat().st_size > 1000
+    stamp = (out / "rsl_rl" / "eval_report.json").stat().st_mtime
+    assert main(args) == 0  # finished runs are skipped
+    assert (out / "rsl_rl" / "eval_report.json").stat().st_mtime == stamp
+    capsys.readouterr()
+    assert main([*args[:3], "768", *args[4:]]) == 2  # other settings in the same out dir
+    assert "other settings" in capsys.readouterr().err
+    assert main([*args, "--preset", "hmap_gt"]) == 2
+    assert "allowed 'flat_blind'" in capsys.readouterr().err

@@ -33,7 +33,8 @@ commands:
   deploy  run an exported policy at 50 Hz on a robot adapter (sim, replay), with the safety checks
   sim2sim score an exported policy on a differently set-up simulation; last line: success_rate=...
   experiment  `experiment ablations`: train and evaluate the paper's ablation suite; `experiment recipes`:
-              compare training recipes of the teacher at one budget (both resumable)
+              compare training recipes of the teacher at one budget; `experiment referee`: our PPO against
+              rsl-rl-lib's on one preset, seed and budget (all resumable)
   report  a Markdown report with figures from evaluated runs
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
@@ -314,6 +315,31 @@ class AblationsCommand:
     """Training tiles per terrain type and level."""
     eval_episode_s: float = 20.0
     """Crossing eval episode length [s] (the training episode; shorter only for smoke tests)."""
+    quiet: bool = False
+    """Hide the progress bars."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RefereeCommand:
+    """Train one preset twice from the same seed to the same env-step budget, once with our PPO and once with
+    rsl-rl-lib's (OnPolicyRunner, needs the rsl-rl extra), evaluate both on flat ground and write the comparison
+    (OUT_DIR/index.md: reward and episode length against env steps, both evals). A finished run is skipped and
+    an interrupted one resumes."""
+
+    budget: int
+    """Env steps per run (rounded up to whole PPO iterations); issue 25's referee uses >= 5,000,000."""
+    preset: str = "flat_blind"
+    """A blind MLP preset (the flat-ground eval scores it)."""
+    out_dir: str = "experiments/referee"
+    """Experiment directory: sparsewalk/ and rsl_rl/ run dirs, referee.json, index.md and referee.png."""
+    num_envs: int = 1024
+    """Parallel envs of both runs."""
+    seed: int = 0
+    """Seed of both runs (the eval uses seed + 1)."""
+    episodes: int = 256
+    """Flat-ground eval episodes per policy."""
+    eval_episode_s: float = 20.0
+    """Eval episode length [s] (the training episode; shorter only for smoke tests)."""
     quiet: bool = False
     """Hide the progress bars."""
 
@@ -919,15 +945,30 @@ def _recipes(argv: list[str]) -> int:
     return 0
 
 
+def _referee(argv: list[str]) -> int:
+    cmd = tyro.cli(RefereeCommand, args=argv, prog="sparsewalk experiment referee")
+    from sparsewalk.experiments import RefereeSettings, run_referee
+
+    if cmd.budget <= 0 or cmd.num_envs <= 0 or cmd.episodes <= 0 or cmd.eval_episode_s <= 0:
+        raise ConfigError("invalid referee option: --budget, --num-envs, --episodes and --eval-episode-s must be > 0")
+    settings = RefereeSettings(cmd.budget, cmd.preset, cmd.num_envs, cmd.seed, cmd.episodes, cmd.eval_episode_s)
+    path = run_referee(cmd.out_dir, settings, quiet=cmd.quiet)
+    print(f"referee done in {cmd.out_dir}; comparison: {path}")
+    return 0
+
+
 def _experiment(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
-        print("usage: sparsewalk experiment {ablations,recipes} --budget ENV_STEPS [OPTIONS]\n\n"
-              "`sparsewalk experiment ablations --help` and `... recipes --help` document their options.")
+        print("usage: sparsewalk experiment {ablations,recipes,referee} --budget ENV_STEPS [OPTIONS]\n\n"
+              "`sparsewalk experiment ablations --help`, `... recipes --help` and `... referee --help` document "
+              "their options.")
         return 0 if argv else 2
     if argv[0] == "recipes":
         return _recipes(argv[1:])
+    if argv[0] == "referee":
+        return _referee(argv[1:])
     if argv[0] != "ablations":
-        raise ConfigError(f"unknown experiment {argv[0]!r}: allowed ['ablations', 'recipes']")
+        raise ConfigError(f"unknown experiment {argv[0]!r}: allowed ['ablations', 'recipes', 'referee']")
     cmd = tyro.cli(AblationsCommand, args=argv[1:], prog="sparsewalk experiment ablations")
     from sparsewalk.experiments import SUITE, SuiteSettings, run_suite
 

@@ -405,3 +405,150 @@ def write_report(run_dirs: list[str | Path], out: str | Path, views: bool = True
     index = out / "index.md"
     index.write_text("\n".join(md))
     return index
+
+
+# -- referee (issue 25): our PPO against rsl-rl-lib's on the same preset, seed and budget --------------------
+REFEREE_ALGOS = ("sparsewalk", "rsl_rl")
+
+
+@dataclasses.dataclass(frozen=True)
+class RefereeSettings:
+    budget: int
+    preset: str = "flat_blind"
+    num_envs: int = 1024
+    seed: int = 0
+    episodes: int = 256
+    """Flat-ground eval episodes (``sparsewalk eval``'s velocity tracking) of each final policy."""
+    eval_episode_s: float = 20.0
+
+    def iterations(self, cfg) -> int:
+        return budget_iterations(self.budget, self.num_envs, cfg)
+
+
+def referee_config(settings: RefereeSettings):
+    base = get_preset(settings.preset)
+    if base.env.policy_heightmaps or base.model.kind == "paper":
+        raise ConfigError(f"invalid referee preset {settings.preset!r}: the referee trains a blind MLP policy on "
+                          "flat ground with both PPOs and evaluates it with the flat-ground eval; allowed "
+                          "'flat_blind'")
+    return dataclasses.replace(base, env=dataclasses.replace(base.env, num_envs=settings.num_envs), train=(
+        dataclasses.replace(base.train, seed=settings.seed, max_iterations=settings.iterations(base))))
+
+
+def run_referee(out_dir: str | Path, settings: RefereeSettings, quiet: bool = False) -> Path:
+    """Train the preset once with our PPO and once with rsl_rl's (``out/<algo>``), from the same seed to the same
+    budget, evaluate both on flat ground (``out/<algo>/eval_report.{json,md}``) and write ``out/index.md`` with
+    the reward curves of both. A run with its eval report is done and skipped; an interrupted one resumes."""
+    from sparsewalk.eval.locomotion import evaluate_locomotion
+    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+    from sparsewalk.integrations.rsl_rl import check_version, train_rsl_rl
+    from sparsewalk.train.trainer import CHECKPOINT, make_trainer
+
+    check_version()  # before any training: the second run needs rsl-rl-lib
+    base = referee_config(settings)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = out / "referee.json"
+    wanted = dataclasses.asdict(settings)
+    if meta.exists():
+        saved = json.loads(meta.read_text())
+        diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
+        if diff:
+            raise ConfigError(f"{meta} was started with other settings {diff} (saved, requested): use another "
+                              "--out-dir or the same settings to resume")
+    else:
+        meta.write_text(json.dumps(wanted, indent=2) + "\n")
+    command = (f"sparsewalk experiment referee --budget {settings.budget} --preset {settings.preset} "
+               f"--num-envs {settings.num_envs} --seed {settings.seed} --episodes {settings.episodes}")
+    for algo in tqdm(REFEREE_ALGOS, desc="referee", unit="run", disable=quiet):
+        run = out / algo
+        report = run / "eval_report.json"
+        if report.exists():
+            continue
+        cfg = dataclasses.replace(base, train=dataclasses.replace(base.train, run_dir=str(run)))
+        t0 = time.time()
+        if algo == "rsl_rl":
+            train_rsl_rl(cfg, resume=run.is_dir() and any(run.glob("model_*.pt")), quiet=quiet)
+        else:
+            trainer = make_trainer(cfg, resume=(run / CHECKPOINT).exists(), quiet=quiet)
+            trainer.learn()
+            trainer.env.close()
+        train_s = time.time() - t0
+        policy, pcfg, payload = load_policy(run / "policy.pt")
+        pcfg = dataclasses.replace(pcfg, env=dataclasses.replace(pcfg.env, termination=dataclasses.replace(
+            pcfg.env.termination, episode_s=settings.eval_episode_s)))
+        rep = evaluate_locomotion(deterministic_actor(policy), pcfg, episodes=settings.episodes,
+                                  seed=settings.seed + 1, progress=not quiet, checkpoint=str(run / "policy.pt"),
+                                  iteration=payload["iteration"], env_steps=payload["env_steps"])
+        (run / "eval_report.md").write_text(rep.markdown())
+        data = dataclasses.asdict(rep) | {"command": command, "algo": algo, "train_wall_s": train_s}
+        tmp = run / "eval_report.json.tmp"
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
+        tmp.replace(report)  # written last: the run is done
+    return write_referee_comparison(out, command)
+
+
+def _curve(metrics: list[dict], key: str) -> tuple[list[float], list[float]]:
+    pts = [(m["env_steps"], m[key]) for m in metrics if isinstance(m.get(key), (int, float)) and math.isfinite(m[key])]
+    return [p[0] for p in pts], [p[1] for p in pts]
+
+
+def write_referee_comparison(out: Path, command: str) -> Path:
+    """``out/index.md`` and ``out/referee.png``: episode reward and length against env steps for both PPOs, and
+    both flat-ground evals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = {}
+    for algo in REFEREE_ALGOS:
+        run = out / algo
+        met, rep = run / "metrics.jsonl", run / "eval_report.json"
+        if not met.exists() or not rep.exists():
+            raise ConfigError(f"{run} is not a finished referee run (no metrics.jsonl / eval_report.json): run "
+                              f"`sparsewalk experiment referee` with --out-dir {out}")
+        runs[algo] = {"metrics": [json.loads(x) for x in met.read_text().splitlines() if x.strip()],
+                      "eval": json.loads(rep.read_text())}
+    label = {"sparsewalk": "sparsewalk PPO", "rsl_rl": "rsl-rl-lib PPO (OnPolicyRunner)"}
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for algo, r in runs.items():
+        for ax, key in zip(axes, ("episode/reward", "episode/length")):
+            x, y = _curve(r["metrics"], key)
+            ax.plot([v / 1e6 for v in x], y, label=label[algo])
+    for ax, title in zip(axes, ("mean episode reward", "mean episode length [steps]")):
+        ax.set_xlabel("env steps [M]")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.tight_layout()
+    png = out / "referee.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+    def last(r, key, n=10):
+        _, y = _curve(r["metrics"], key)
+        y = y[-n:]
+        return sum(y) / len(y) if y else float("nan")
+
+    lines = ["# Referee: our PPO against rsl-rl-lib's", "",
+             f"Command: `{command}`", "",
+             "Both runs train the same preset with the same env, seed, network, PPO hyperparameters "
+             "(docs/rsl_rl.md maps them) and env-step budget; only the PPO implementation differs. The curves "
+             "are the env's own episode logs (the same source for both).", "",
+             "![reward and episode length against env steps](referee.png)", "",
+             "| PPO | iterations | env steps | train wall [s] | reward (last 10 it.) | episode length (last 10 it.) "
+             "| eval vx err [m/s] | eval yaw err [rad/s] | eval fall rate |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for algo, r in runs.items():
+        e = r["eval"]
+        lines.append(f"| {label[algo]} | {e['iteration']} | {e['env_steps']:,} | {e.get('train_wall_s', 0):.0f} | "
+                     f"{last(r, 'episode/reward'):.2f} | {last(r, 'episode/length'):.0f} | {e['vx_err']:.4f} | "
+                     f"{e['yaw_err']:.4f} | {e['fall_rate']:.4f} |")
+    e0 = runs["sparsewalk"]["eval"]
+    lines += ["", f"Eval: `sparsewalk eval` on flat ground, {e0['episodes']} episodes of {e0['episode_s']:.0f} s, "
+              f"seed {e0['seed']}, observation noise on, no domain randomisation. Train wall times include "
+              "whatever else ran on the host.", ""]
+    path = out / "index.md"
+    path.write_text("\n".join(lines))
+    return path
