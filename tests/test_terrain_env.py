@@ -275,3 +275,59 @@ def test_spawn_on_track_starts_on_a_foothold_and_leaves_the_level_alone(terrain_
     env._update_curriculum(torch.arange(env.num_envs), env.state)
     assert torch.equal(env.curriculum.level, levels)
     env.close()
+
+
+def test_heightmap_encoder_trains_loads_exports_and_is_refused_elsewhere(terrain_cfg, tmp_path):
+    from sparsewalk.algo.actor_critic import MapEncodedMLP, in_features
+    from sparsewalk.config import ConfigError
+    from sparsewalk.deploy.export import export_onnx, max_abs_difference
+    from sparsewalk.env.observations import HEIGHTMAP_DIM
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.trainer import Trainer
+
+    cfg = dataclasses.replace(terrain_cfg, ppo=dataclasses.replace(terrain_cfg.ppo, map_encoder=(24, 8)),
+                              train=dataclasses.replace(terrain_cfg.train, run_dir=str(tmp_path / "enc")))
+    t = Trainer(cfg, quiet=True)
+    for net, dim in ((t.policy.actor, 450 + HEIGHTMAP_DIM), (t.policy.critic, 52 + HEIGHTMAP_DIM)):
+        assert isinstance(net, MapEncodedMLP) and in_features(net) == dim
+        assert net.encoder[0][0].in_features == HEIGHTMAP_DIM and net.head[0].in_features == dim - HEIGHTMAP_DIM + 8
+    # the head sees the encoding of the last HEIGHTMAP_DIM inputs and the rest as they are
+    x = torch.randn(5, 450 + HEIGHTMAP_DIM)
+    a = t.policy.actor
+    want = a.head(torch.cat([x[:, :450], a.encoder(x[:, 450:])], -1))
+    torch.testing.assert_close(a(x), want, rtol=0, atol=0)
+    before = a.encoder[0][0].weight.clone()
+    t.train_iteration()
+    assert not torch.equal(before, a.encoder[0][0].weight)  # the encoder learns
+    t.save()
+    t.env.close()
+    policy, pcfg, _ = load_policy(tmp_path / "enc" / "policy.pt")
+    assert pcfg.ppo.map_encoder == (24, 8) and isinstance(policy.actor, MapEncodedMLP)
+    onnx = export_onnx(policy, pcfg, tmp_path / "enc.onnx")
+    assert max_abs_difference(policy, pcfg, onnx) <= 1e-4
+    # a checkpoint with the encoder does not load into a config without it, and the message names the field
+    with pytest.raises(ckpt.CheckpointError, match="ppo.map_encoder"):
+        ckpt.check_compatible(pcfg, terrain_cfg, "enc/policy.pt")
+    with pytest.raises(ConfigError, match="map_encoder"):
+        dataclasses.replace(terrain_cfg.ppo, map_encoder=(0,))
+    # a plain MLP over the o_t history seeds the encoded policy's head; the encoding's inputs start at zero
+    from sparsewalk.algo.actor_critic import ActorCritic
+    from sparsewalk.train.trainer import warm_start
+
+    blind = ActorCritic(450, 52, 12, terrain_cfg.ppo.actor_hidden, terrain_cfg.ppo.critic_hidden)
+    copied = warm_start(policy, blind.state_dict())
+    w = policy.actor.head[0].weight
+    torch.testing.assert_close(w[:, :450], blind.actor[0].weight, rtol=0, atol=0)
+    assert torch.all(w[:, 450:] == 0) and "actor.head.2.weight" in copied
+    torch.testing.assert_close(policy.critic.head[0].weight[:, :52], blind.critic[0].weight, rtol=0, atol=0)
+    assert not any(".encoder." in k for k in copied)
+    # a plain MLP that saw the maps directly has nothing that fits the head's first layer
+    plain = ActorCritic(450 + HEIGHTMAP_DIM, 52 + HEIGHTMAP_DIM, 12, terrain_cfg.ppo.actor_hidden,
+                        terrain_cfg.ppo.critic_hidden)
+    assert "actor.head.0.weight" not in warm_start(policy, plain.state_dict())
+    pytest.importorskip("rsl_rl")
+    from sparsewalk.integrations.rsl_rl import train_rsl_rl
+
+    with pytest.raises(ConfigError, match="map-encoder"):
+        train_rsl_rl(cfg)

@@ -209,6 +209,11 @@ class BenchTrainCommand:
     joint_minibatches: int | None = None
     """Paper model: minibatches per update that take the joint step on every loss (model.joint_minibatches;
     0 = all); None keeps the preset's."""
+    epochs: int | None = None
+    """PPO epochs per update (ppo.epochs); None keeps the preset's (5; the campaign trains with 3)."""
+    map_encoder: tuple[int, ...] | None = None
+    """MLP presets with heightmaps: the heightmap encoder's sizes (ppo.map_encoder, e.g. 128 64); None keeps
+    the preset's (none)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -758,6 +763,13 @@ def _bench_train(argv: list[str]) -> int:
                               train=dataclasses.replace(cfg.train, torch_threads=cmd.threads, device=cmd.device))
     if cmd.joint_minibatches is not None:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, joint_minibatches=cmd.joint_minibatches))
+    if cmd.epochs is not None:
+        cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, epochs=cmd.epochs))
+    if cmd.map_encoder is not None:
+        if cfg.model.kind != "mlp" or not cfg.env.policy_heightmaps:
+            raise ConfigError(f"invalid --map-encoder for preset {cmd.preset!r}: it encodes the heightmap inputs "
+                              "of an MLP policy; allowed with preset 'hmap_gt'")
+        cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, map_encoder=tuple(cmd.map_encoder)))
     set_threads(cmd.threads)
 
     def progress(k: int, total: int, warm_up: bool, stats: dict) -> None:  # a run cut short still tells its trend
@@ -770,9 +782,10 @@ def _bench_train(argv: list[str]) -> int:
     it = r["collect_s"] + r["update_s"]
     joint = (f"; joint steps per update {cfg.model.joint_minibatches or cfg.ppo.epochs * cfg.ppo.minibatches} of "
              f"{cfg.ppo.epochs * cfg.ppo.minibatches}" if cfg.model.kind == "paper" else "")
+    enc = f"; map encoder {list(cfg.ppo.map_encoder)}" if cfg.ppo.map_encoder else ""
     print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
           f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations{joint}; "
-          f"on {r['device']}")
+          f"{cfg.ppo.epochs} epochs x {cfg.ppo.minibatches} minibatches{enc}; on {r['device']}")
     print(f"iteration {it:.2f} s = collection {r['collect_s']:.2f} s (env steps {r['env_step_s']:.2f} s, of which "
           f"depth {r['depth_s']:.2f} s; policy and bookkeeping {r['policy_s']:.2f} s) + update {r['update_s']:.2f} s")
     print("mean step reward per iteration (warm-up first): " + " ".join(f"{x:.4f}" for x in r["rewards"]))
@@ -1017,10 +1030,15 @@ def _info(argv: list[str]) -> int:
         inputs = (f"depth {dc.frames}x{dc.height}x{dc.width}" if dc.enabled else "no depth") + \
             f", o^H1 {actor_dim}, critic [o_t, s_t] {critic_dim}; map source: {cfg.model.map_source}"
     else:
-        from sparsewalk.algo.actor_critic import ActorCritic
+        from sparsewalk.algo.actor_critic import MapEncodedMLP, actor_critic_for
 
-        policy = ActorCritic(actor_dim, critic_dim, 12, p.actor_hidden, p.critic_hidden)
-        blocks = {"actor MLP": policy.actor, "critic MLP": policy.critic}
+        policy = actor_critic_for(cfg, actor_dim, critic_dim)
+        blocks = {}
+        for name, net in (("actor", policy.actor), ("critic", policy.critic)):
+            if isinstance(net, MapEncodedMLP):
+                blocks |= {f"{name} map encoder": net.encoder, f"{name} MLP": net.head}
+            else:
+                blocks[f"{name} MLP"] = net
         inputs = f"actor {actor_dim}, critic {critic_dim}"
     print(f"preset {cmd.preset} ({cfg.model.kind} model): inputs {inputs}")
     width = max(len(k) for k in [*blocks, "total (with the action std)"]) + 2

@@ -19,6 +19,32 @@ def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+class MapEncodedMLP(nn.Module):
+    """An MLP whose last ``map_dim`` inputs (the flattened heightmaps) pass through their own small MLP encoder
+    first: [x_rest, encoder(x_map)] -> hidden... -> out_dim. legged_gym's parkour and Extreme Parkour encode
+    their height scans this way; it shrinks the first, widest layer (docs/model.md)."""
+
+    def __init__(self, in_dim: int, map_dim: int, encoder: tuple[int, ...], hidden: tuple[int, ...],
+                 out_dim: int) -> None:
+        super().__init__()
+        if not 0 < map_dim < in_dim or not encoder:
+            raise ValueError(f"a map encoder needs 0 < map_dim < in_dim and at least one size, got map_dim "
+                             f"{map_dim}, in_dim {in_dim}, encoder {encoder}")
+        self.map_dim = map_dim
+        self.encoder = nn.Sequential(mlp(map_dim, encoder[:-1], encoder[-1]), nn.ELU())
+        self.head = mlp(in_dim - map_dim + encoder[-1], hidden, out_dim)
+        self.in_features = in_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        rest, maps = x[..., : -self.map_dim], x[..., -self.map_dim:]
+        return self.head(torch.cat([rest, self.encoder(maps)], -1))
+
+
+def in_features(net: nn.Module) -> int:
+    """Input size of an actor or critic network (a plain MLP or a :class:`MapEncodedMLP`)."""
+    return net.in_features if isinstance(net, MapEncodedMLP) else net[0].in_features
+
+
 class ActorCritic(nn.Module):
     """Gaussian MLP policy with a state-independent log std, and an MLP value function.
 
@@ -34,12 +60,24 @@ class ActorCritic(nn.Module):
         critic_hidden: tuple[int, ...] = (512, 256, 128),
         init_noise_std: float = 1.0,
         normalize: bool = True,
+        actor_map_dim: int = 0,
+        critic_map_dim: int = 0,
+        map_encoder: tuple[int, ...] = (),
     ) -> None:
+        """``map_encoder`` (hidden sizes, the last one the encoding): encode the last ``actor_map_dim`` actor
+        inputs and the last ``critic_map_dim`` critic inputs (the heightmaps) with their own MLP before the
+        actor and critic MLPs; () or a zero map size feeds them in directly (the default, legged_gym's)."""
         super().__init__()
         self.actor_norm = RunningNorm(actor_dim) if normalize else nn.Identity()
         self.critic_norm = RunningNorm(critic_dim) if normalize else nn.Identity()
-        self.actor = mlp(actor_dim, actor_hidden, num_actions)
-        self.critic = mlp(critic_dim, critic_hidden, 1)
+
+        def net(dim: int, map_dim: int, hidden: tuple[int, ...], out: int) -> nn.Module:
+            if map_encoder and map_dim:
+                return MapEncodedMLP(dim, map_dim, tuple(map_encoder), hidden, out)
+            return mlp(dim, hidden, out)
+
+        self.actor = net(actor_dim, actor_map_dim, actor_hidden, num_actions)
+        self.critic = net(critic_dim, critic_map_dim, critic_hidden, 1)
         self.log_std = nn.Parameter(torch.full((num_actions,), float(torch.log(torch.tensor(init_noise_std)))))
 
     def update_normalizers(self, actor_obs: torch.Tensor, critic_obs: torch.Tensor) -> None:
@@ -65,3 +103,15 @@ class ActorCritic(nn.Module):
         actions = mean + std * torch.randn(mean.shape, generator=gen)
         logp = torch.distributions.Normal(mean, std).log_prob(actions).sum(-1)
         return actions, logp, mean, std
+
+
+def actor_critic_for(cfg, actor_dim: int, critic_dim: int, num_actions: int = 12) -> ActorCritic:
+    """The MLP actor-critic of a config (``--model.kind mlp``), with its heightmap encoder if
+    ``--ppo.map-encoder`` sets one."""
+    from sparsewalk.env.observations import HEIGHTMAP_DIM
+
+    p, e = cfg.ppo, cfg.env
+    return ActorCritic(actor_dim, critic_dim, num_actions, p.actor_hidden, p.critic_hidden, p.init_noise_std,
+                       p.normalize_obs, actor_map_dim=HEIGHTMAP_DIM if e.policy_heightmaps else 0,
+                       critic_map_dim=HEIGHTMAP_DIM if e.privileged_heightmaps else 0,
+                       map_encoder=tuple(p.map_encoder))

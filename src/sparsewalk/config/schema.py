@@ -593,8 +593,16 @@ class PPOConfig:
     """Gradient-norm clip."""
     normalize_obs: bool = True
     """Running mean/std normalisation of actor and critic inputs."""
+    map_encoder: tuple[int, ...] = ()
+    """MLP policies with heightmap inputs (hmap_gt): hidden sizes of an ELU MLP that encodes the heightmaps
+    (H^b and H^f) of the actor and of the critic, each its own, before their MLPs; the last size is the
+    encoding. () (the default, legged_gym's and the paper's) feeds the maps in directly. (128, 64) makes the
+    update about 1.5x cheaper (docs/model.md)."""
 
     def __post_init__(self) -> None:
+        _check(isinstance(self.map_encoder, (tuple, list)) and all(isinstance(h, int) and h > 0
+                                                                   for h in self.map_encoder),
+               "PPOConfig.map_encoder", self.map_encoder, "positive integers, or () for no encoder")
         _positive(self, "init_noise_std", "num_steps", "epochs", "minibatches", "clip", "learning_rate",
                   "desired_kl", "max_grad_norm")
         _non_negative(self, "value_coef", "entropy_coef")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-from sparsewalk.algo.actor_critic import ActorCritic
+from sparsewalk.algo.actor_critic import ActorCritic, actor_critic_for
 from sparsewalk.config import Config, get_preset
 from sparsewalk.train import checkpoint as ckpt
 
@@ -39,8 +39,7 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
 
         policy = PaperPolicy.from_config(cfg)
     else:
-        policy = ActorCritic(actor_dim, critic_dim, 12, p.actor_hidden,
-                             p.critic_hidden, p.init_noise_std, p.normalize_obs)
+        policy = actor_critic_for(cfg, actor_dim, critic_dim)
     try:
         policy.load_state_dict(payload["policy"])
     except (RuntimeError, KeyError) as e:

@@ -268,6 +268,10 @@ def _refuse(cfg: Config) -> None:
             "recurrent model. Train it with the default --algo sparsewalk, or distil it with rsl_rl's "
             "DistillationRunner: RslRlVecEnv on this preset's env offers a 'depth' observation group (and a "
             "'teacher' group for an hmap_gt teacher trained with --algo rsl_rl); see docs/rsl_rl.md")
+    if cfg.ppo.map_encoder:
+        raise ConfigError(f"--algo rsl_rl cannot train --ppo.map-encoder {list(cfg.ppo.map_encoder)}: rsl_rl's "
+                          "MLPModel feeds the heightmaps straight into the MLP; pass --ppo.map-encoder with no "
+                          "sizes (the default), or train the encoder with --algo sparsewalk")
     if cfg.train.init_from:
         raise ConfigError("--train.init-from is not supported with --algo rsl_rl: start a fresh run, or train "
                           "the warm start with --algo sparsewalk")

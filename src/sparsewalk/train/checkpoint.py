@@ -71,6 +71,7 @@ ARCH_FIELDS = (
     ("ppo", "actor_hidden"),
     ("ppo", "critic_hidden"),
     ("ppo", "normalize_obs"),
+    ("ppo", "map_encoder"),
 )
 """Config fields that fix the network shapes: a checkpoint only loads into a config that agrees on them."""
 

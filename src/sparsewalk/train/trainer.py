@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from sparsewalk.algo.actor_critic import ActorCritic
+from sparsewalk.algo.actor_critic import ActorCritic, MapEncodedMLP, actor_critic_for, in_features
 from sparsewalk.algo.gae import compute_gae
 from sparsewalk.algo.normalizer import per_input_count
 from sparsewalk.algo.ppo import PPO
@@ -35,21 +35,27 @@ CPU = torch.device("cpu")
 
 
 def build_policy(cfg: Config, env: LocomotionEnv) -> ActorCritic:
-    p = cfg.ppo
-    return ActorCritic(env.policy_obs_dim, env.critic_obs_dim, env.num_actions, p.actor_hidden, p.critic_hidden,
-                       p.init_noise_std, p.normalize_obs)
+    return actor_critic_for(cfg, env.policy_obs_dim, env.critic_obs_dim, env.num_actions)
 
 
 def warm_start(policy: ActorCritic, source: dict[str, torch.Tensor]) -> list[str]:
     """Copy a checkpoint's policy tensors into ``policy``; where this policy has more inputs (a wider first
     layer or normaliser), the checkpoint's part is copied into the leading slice and the rest keeps zero
     weights and a zero sample count, so the normaliser learns the new inputs' statistics from the first
-    batch. Returns the names of the tensors copied."""
+    batch. A plain MLP's layers seed the head of a heightmap-encoded one (``--ppo.map-encoder``), whose
+    encoder starts fresh. Returns the names of the tensors copied."""
     own = policy.state_dict()
     copied = []
     with torch.no_grad():
         for name, dst in own.items():
             src = source.get(name)
+            if src is None and (".head." in name) and isinstance(getattr(policy, name.split(".")[0], None),
+                                                                MapEncodedMLP):
+                # a plain MLP's layers seed a map-encoded one's head: its first layer's leading inputs are the
+                # same (the o_t history, or [o_t, s_t]); the encoding's inputs start at zero weight
+                src = source.get(name.replace(".head.", ".", 1))
+                if src is not None and src.dim() == 2 and src.shape[1] > dst.shape[1]:
+                    continue  # that MLP saw the maps themselves: nothing of it fits
             if src is not None and name.endswith("norm.count"):  # an older checkpoint's count is shared
                 src = per_input_count(src, source[name[: -len("count")] + "mean"].shape[0])
             if src is None or src.dim() != dst.dim():
@@ -390,7 +396,7 @@ class PaperTrainer(Trainer):
         self.ppo = PaperPPO(self.policy, p, cfg.model, distill=self.teacher is not None)
         foot_dim = 100 if cfg.model.foot_target == "heightmap" else 4
         self.storage = SequenceStorage(p.num_steps, env.num_envs, env.policy_obs_dim, env.critic_obs_dim,
-                                       self.depth_shape, foot_dim, self.policy.actor[0].in_features)
+                                       self.depth_shape, foot_dim, in_features(self.policy.actor))
         n = env.num_envs
         self.hidden = self.policy.initial_state(n)
         use_ada = cfg.model.adasmpl and cfg.model.map_source == "reconstruction"
@@ -513,7 +519,7 @@ def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
             f"teacher {path} (preset {tcfg.preset!r}) is not an MLP policy over the ground-truth maps: allowed a "
             "checkpoint of preset 'hmap_gt' (--model.kind mlp with --env.policy-heightmaps)")
     want = env.policy_obs_dim + HEIGHTMAP_DIM
-    got = teacher.actor[0].in_features
+    got = in_features(teacher.actor)
     if got != want or tcfg.env.obs.history != cfg.env.obs.history:
         raise ckpt.CheckpointError(
             f"teacher {path} takes {got} inputs (o_t history of {tcfg.env.obs.history}), but this run gives "
