@@ -125,3 +125,32 @@ def test_tiny_referee_trains_both_ppos_evaluates_and_plots(tmp_path, capsys):
     assert "other settings" in capsys.readouterr().err
     assert main([*args, "--preset", "hmap_gt"]) == 2
     assert "allowed 'flat_blind'" in capsys.readouterr().err
+
+
+def test_learning_comparison_script_trains_resumes_and_plots(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "learning_comparison.py"
+    spec = importlib.util.spec_from_file_location("learning_comparison", path)
+    lc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(lc)
+    out = tmp_path / "cmp"
+    base = "--preset flat_blind --env.num-envs 4 --ppo.num-steps 4 --ppo.minibatches 2 --quiet"
+    args = ["--out", str(out), "--budget", "32", "--base", base, "--run", "one=--ppo.epochs 1",
+            "--run", "two=--ppo.epochs 2"]
+    assert lc.main(args) == 0
+    for name, epochs in (("one", 1), ("two", 2)):
+        cfg = json.loads((out / name / "config.json").read_text())
+        assert cfg["ppo"]["epochs"] == epochs and cfg["train"]["max_iterations"] == 2  # 32 / (4 x 4)
+        assert [json.loads(x)["env_steps"] for x in (out / name / "metrics.jsonl").read_text().splitlines()] == [16, 32]
+    text = (out / "index.md").read_text()
+    assert "learning.png" in text and "--ppo.epochs 2" in text and "| one |" in text
+    assert (out / "learning.png").stat().st_size > 1000
+    stamp = (out / "two" / "policy.pt").stat().st_mtime
+    assert lc.main(args) == 0  # finished runs are skipped
+    assert (out / "two" / "policy.pt").stat().st_mtime == stamp
+    with pytest.raises(SystemExit, match="another comparison"):
+        lc.main([*args[:3], "64", *args[4:]])
+    with pytest.raises(SystemExit, match="at least two"):
+        lc.main(["--out", str(tmp_path / "x"), "--budget", "32", "--run", "a=--ppo.epochs 1"])

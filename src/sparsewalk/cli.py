@@ -470,6 +470,12 @@ def _preset_from_argv(argv: list[str]) -> str:
     return "flat_blind"
 
 
+def resolve_train_config(argv: list[str]) -> Config:
+    """The config that ``sparsewalk train ARGV`` would train (preset plus overrides)."""
+    base = get_preset(_preset_from_argv(argv))
+    return tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train").cfg
+
+
 def _train(argv: list[str]) -> int:
     base = get_preset(_preset_from_argv(argv))
     cmd = tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train")
