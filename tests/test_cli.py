@@ -173,3 +173,13 @@ def test_bench_train_prints_each_iteration_as_it_ends_then_the_figures_line(caps
     assert len(rewards) == 3  # the warm-up's and the two timed iterations'
     key, value = lines[-1].split("=")
     assert key == "train_env_steps_per_s" and float(value) > 0
+
+
+def test_bench_train_refuses_options_its_preset_cannot_run(capsys, tmp_path):
+    code, _, err = run(["bench", "train", "--preset", "flat_blind", "--num-envs", "4", "--teacher", "t.pt"], capsys)
+    assert code == 2 and "allowed with preset 'proposed'" in err
+    code, _, err = run(["bench", "train", "--preset", "proposed", "--num-envs", "4", "--teacher",
+                        str(tmp_path / "none.pt")], capsys)
+    assert code == 2 and "no such file" in err and "none.pt" in err
+    code, _, err = run(["bench", "train", "--preset", "flat_blind", "--num-envs", "4", "--map-encoder", "8"], capsys)
+    assert code == 2 and "allowed with preset 'hmap_gt'" in err

@@ -214,6 +214,10 @@ class BenchTrainCommand:
     map_encoder: tuple[int, ...] | None = None
     """MLP presets with heightmaps: the heightmap encoder's sizes (ppo.map_encoder, e.g. 128 64); None keeps
     the preset's (none)."""
+    teacher: str = ""
+    """Paper model: time the distillation update (``--train.teacher``) from this hmap_gt checkpoint instead of
+    PPO's: every minibatch steps on the action-matching MSE, the value loss and every T-RCr and estimator
+    loss."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -771,6 +775,14 @@ def _bench_train(argv: list[str]) -> int:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, joint_minibatches=cmd.joint_minibatches))
     if cmd.epochs is not None:
         cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, epochs=cmd.epochs))
+    if cmd.teacher:
+        if cfg.model.kind != "paper":
+            raise ConfigError(f"invalid --teacher for preset {cmd.preset!r}: distillation trains the paper's "
+                              "model; allowed with preset 'proposed' (or its ablations)")
+        if not Path(cmd.teacher).is_file():
+            raise ConfigError(f"invalid --teacher {cmd.teacher!r}: no such file (an hmap_gt policy.pt, e.g. "
+                              "checkpoints/hmap_gt/policy.pt)")
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, teacher=cmd.teacher))
     if cmd.map_encoder is not None:
         if cfg.model.kind != "mlp" or not cfg.env.policy_heightmaps:
             raise ConfigError(f"invalid --map-encoder for preset {cmd.preset!r}: it encodes the heightmap inputs "
@@ -789,6 +801,7 @@ def _bench_train(argv: list[str]) -> int:
     joint = (f"; joint steps per update {cfg.model.joint_minibatches or cfg.ppo.epochs * cfg.ppo.minibatches} of "
              f"{cfg.ppo.epochs * cfg.ppo.minibatches}" if cfg.model.kind == "paper" else "")
     enc = f"; map encoder {list(cfg.ppo.map_encoder)}" if cfg.ppo.map_encoder else ""
+    enc += f"; distillation from {cmd.teacher}" if cmd.teacher else ""
     print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
           f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations{joint}; "
           f"{cfg.ppo.epochs} epochs x {cfg.ppo.minibatches} minibatches{enc}; on {r['device']}")
