@@ -171,6 +171,7 @@ def test_bench_train_prints_each_iteration_as_it_ends_then_the_figures_line(caps
     assert all("env steps/s" in ln and "mean step reward" in ln for ln in per_iteration)
     rewards = lines[-2].split(":")[1].split()
     assert len(rewards) == 3  # the warm-up's and the two timed iterations'
+    assert lines[-3].startswith("env alone (same config") and "training runs at" in lines[-3]
     key, value = lines[-1].split("=")
     assert key == "train_env_steps_per_s" and float(value) > 0
 

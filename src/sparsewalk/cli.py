@@ -214,6 +214,9 @@ class BenchTrainCommand:
     map_encoder: tuple[int, ...] | None = None
     """MLP presets with heightmaps: the heightmap encoder's sizes (ppo.map_encoder, e.g. 128 64); None keeps
     the preset's (none)."""
+    vs_env: bool = True
+    """Also time the env alone (``bench env``'s loop, random actions, same config and heightmaps) in the same
+    run, and print training's share of it."""
     teacher: str = ""
     """Paper model: time the distillation update (``--train.teacher``) from this hmap_gt checkpoint instead of
     PPO's: every minibatch steps on the action-matching MSE, the value loss and every T-RCr and estimator
@@ -807,6 +810,12 @@ def _bench_train(argv: list[str]) -> int:
           f"{cfg.ppo.epochs} epochs x {cfg.ppo.minibatches} minibatches{enc}; on {r['device']}")
     print(f"iteration {it:.2f} s = collection {r['collect_s']:.2f} s (env steps {r['env_step_s']:.2f} s, of which "
           f"depth {r['depth_s']:.2f} s; policy and bookkeeping {r['policy_s']:.2f} s) + update {r['update_s']:.2f} s")
+    if cmd.vs_env:
+        from sparsewalk.bench import bench_env
+
+        e = bench_env(cfg, steps=48, repeats=3)
+        print(f"env alone (same config, random actions, median of 3 x 48 steps): {e['env_steps_per_s']:.0f} env "
+              f"steps/s; training runs at {r['train_env_steps_per_s'] / e['env_steps_per_s']:.2f} of it")
     print("mean step reward per iteration (warm-up first): " + " ".join(f"{x:.4f}" for x in r["rewards"]))
     print(f"train_env_steps_per_s={r['train_env_steps_per_s']:.0f}")
     return 0
