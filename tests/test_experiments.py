@@ -88,6 +88,7 @@ def test_tiny_recipe_comparison_runs_resumes_and_writes_its_figures(tmp_path, ca
     text = (out / "index.md").read_text()
     assert "levels.png" in text and "## soft" in text and "--budget 288" in text
     assert (out / "levels.png").stat().st_size > 1000
+    assert "(soft_matrix.png)" in text and (out / "soft_matrix.png").stat().st_size > 1000  # the folder stands alone
     stamp = (out / "soft" / "crossing_report.json").stat().st_mtime
     assert main(args) == 0  # done runs are skipped
     assert (out / "soft" / "crossing_report.json").stat().st_mtime == stamp

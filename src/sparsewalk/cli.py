@@ -1048,7 +1048,6 @@ def _info(argv: list[str]) -> int:
 
     cfg = get_preset(cmd.preset)
     actor_dim, critic_dim = obs_dims(cfg.env)
-    p = cfg.ppo
     if cfg.model.kind == "paper":
         from sparsewalk.models.paper import PaperPolicy
 

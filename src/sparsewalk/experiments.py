@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
+import shutil
 import time
 from pathlib import Path
 
@@ -215,7 +215,9 @@ def write_recipe_comparison(run_dirs: list[Path], out: Path, command: str) -> Pa
     for r in runs:
         steps = r["metrics"][-1].get("env_steps", 0) if r["metrics"] else 0
         png = matrix_path(r["dir"] / "crossing_report.json")
-        rel = os.path.relpath(png, out)
+        if png.exists():  # a copy beside index.md, so that the comparison folder stands alone
+            shutil.copyfile(png, out / f"{r['dir'].name}_matrix.png")
+        rel = f"{r['dir'].name}_matrix.png"
         md += [f"## {r['dir'].name} ({steps:,} env steps)", "", f"![{r['dir'].name}]({rel})", "",
                matrix_markdown(r["rows"]), ""]
         md += ["| type | lowest success, levels 0-5 | success at level 9 |", "| --- | --- | --- |"]
