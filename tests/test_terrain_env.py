@@ -296,7 +296,7 @@ def test_heightmap_encoder_trains_loads_exports_and_is_refused_elsewhere(terrain
     x = torch.randn(5, 450 + HEIGHTMAP_DIM)
     a = t.policy.actor
     want = a.head(torch.cat([x[:, :450], a.encoder(x[:, 450:])], -1))
-    torch.testing.assert_close(a(x), want, rtol=0, atol=0)
+    torch.testing.assert_close(a(x), want, rtol=1e-5, atol=1e-6)  # split first-layer product: other sum order
     before = a.encoder[0][0].weight.clone()
     t.train_iteration()
     assert not torch.equal(before, a.encoder[0][0].weight)  # the encoder learns

@@ -37,7 +37,14 @@ class MapEncodedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         rest, maps = x[..., : -self.map_dim], x[..., -self.map_dim:]
-        return self.head(torch.cat([rest, self.encoder(maps)], -1))
+        z = self.encoder(maps)
+        # head[0] applied to [rest, z] as two products: the same sum, but backward computes the input gradient
+        # of the 64-wide encoding only, not of the whole concatenation (the inputs need none)
+        first, r = self.head[0], rest.shape[-1]
+        h = nn.functional.linear(rest, first.weight[:, :r], first.bias) + nn.functional.linear(z, first.weight[:, r:])
+        for layer in self.head[1:]:
+            h = layer(h)
+        return h
 
 
 def in_features(net: nn.Module) -> int:
