@@ -258,12 +258,16 @@ class Trainer:
         st.clear()
         pol.eval()
         env.set_iteration(self.iteration)
+        env_s = 0.0
+        depth_s0 = env.depth.seconds if env.depth is not None else 0.0
         for _ in range(self.cfg.ppo.num_steps):
             a_obs, c_obs = self.obs["policy"], self.obs["critic"]
             pol.update_normalizers(a_obs, c_obs)
             actions, logp, mu, sigma = pol.act(a_obs, self.gen)
             values = pol.value(c_obs)
+            t_env = time.perf_counter()
             res = env.step(actions)
+            env_s += time.perf_counter() - t_env
             reward = self._bootstrapped_reward(res)
             st.add(actor_obs=a_obs, critic_obs=c_obs, actions=actions, log_probs=logp, mu=mu, sigma=sigma,
                    values=values, rewards=reward, dones=(res.terminated | res.truncated).float())
@@ -272,7 +276,8 @@ class Trainer:
         last_values = pol.value(self.obs["critic"])
         st.advantages, st.returns = compute_gae(st.rewards, st.values, st.dones, last_values, gamma,
                                                 self.cfg.ppo.lam)
-        return {"collect/step_reward": st.rewards.mean().item()}
+        depth_s = (env.depth.seconds - depth_s0) if env.depth is not None else 0.0
+        return {"collect/step_reward": st.rewards.mean().item(), "time/env_step_s": env_s, "time/depth_s": depth_s}
 
     def _bootstrapped_reward(self, res) -> torch.Tensor:
         """The step reward, plus gamma * V(reached state) where the episode timed out (truncation)."""
