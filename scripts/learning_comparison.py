@@ -41,9 +41,10 @@ def parse_runs(items: list[str]) -> dict[str, list[str]]:
 def iterations(budget: int, base: list[str], extra: list[str]) -> int:
     """PPO iterations that reach the budget, from the config these arguments resolve to."""
     from sparsewalk.cli import resolve_train_config
+    from sparsewalk.experiments import budget_iterations
 
     cfg = resolve_train_config(base + extra)
-    return max(1, math.ceil(budget / (cfg.env.num_envs * cfg.ppo.num_steps)))
+    return budget_iterations(budget, cfg.env.num_envs, cfg)
 
 
 def train(out: Path, name: str, base: list[str], extra: list[str], budget: int) -> list[str]:

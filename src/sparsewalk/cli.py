@@ -477,15 +477,18 @@ def _preset_from_argv(argv: list[str]) -> str:
     return "flat_blind"
 
 
+def _parse_train(argv: list[str]) -> TrainCommand:
+    base = get_preset(_preset_from_argv(argv))
+    return tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train")
+
+
 def resolve_train_config(argv: list[str]) -> Config:
     """The config that ``sparsewalk train ARGV`` would train (preset plus overrides)."""
-    base = get_preset(_preset_from_argv(argv))
-    return tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train").cfg
+    return _parse_train(argv).cfg
 
 
 def _train(argv: list[str]) -> int:
-    base = get_preset(_preset_from_argv(argv))
-    cmd = tyro.cli(TrainCommand, default=TrainCommand(cfg=base), args=argv, prog="sparsewalk train")
+    cmd = _parse_train(argv)
     get_preset(cmd.cfg.preset)
     if cmd.algo == "rsl_rl":
         from sparsewalk.integrations import IntegrationUnavailable

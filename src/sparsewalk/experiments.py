@@ -64,16 +64,9 @@ def run_suite(out_dir: str | Path, settings: SuiteSettings, presets: tuple[str, 
                                "ablation suite", command, quiet)
 
 
-def _train_and_evaluate(out: Path, meta_name: str, wanted: dict, configs: dict, settings, desc: str, command: str,
-                        quiet: bool) -> list[Path]:
-    """Train every config to the settings' budget under ``out/<name>`` and sweep it; a run with its crossing
-    report is done and skipped, one with a checkpoint resumes. ``out/<meta_name>`` keeps the settings, and a
-    resumed experiment must use the same ones."""
-    from sparsewalk.eval.crossing import evaluate_crossing, write_crossing
-    from sparsewalk.eval.matrix import matrix_path, plot_matrix
-    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
-    from sparsewalk.train.trainer import CHECKPOINT, make_trainer
-
+def _claim_out_dir(out: Path, meta_name: str, wanted: dict) -> None:
+    """Create ``out`` and record the experiment's settings in ``out/<meta_name>``; an experiment resumed in the
+    same directory must ask for the same settings."""
     out.mkdir(parents=True, exist_ok=True)
     meta = out / meta_name
     wanted = {k: (list(v) if isinstance(v, tuple) else v) for k, v in wanted.items()}
@@ -85,6 +78,19 @@ def _train_and_evaluate(out: Path, meta_name: str, wanted: dict, configs: dict, 
                               "--out-dir or the same settings to resume")
     else:
         meta.write_text(json.dumps(wanted, indent=2) + "\n")
+
+
+def _train_and_evaluate(out: Path, meta_name: str, wanted: dict, configs: dict, settings, desc: str, command: str,
+                        quiet: bool) -> list[Path]:
+    """Train every config to the settings' budget under ``out/<name>`` and sweep it; a run with its crossing
+    report is done and skipped, one with a checkpoint resumes. ``out/<meta_name>`` keeps the settings, and a
+    resumed experiment must use the same ones."""
+    from sparsewalk.eval.crossing import evaluate_crossing, write_crossing
+    from sparsewalk.eval.matrix import matrix_path, plot_matrix
+    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+    from sparsewalk.train.trainer import CHECKPOINT, make_trainer
+
+    _claim_out_dir(out, meta_name, wanted)
     done = []
     bar = tqdm(list(configs), desc=desc, unit="run", disable=quiet)
     for name in bar:
@@ -449,17 +455,7 @@ def run_referee(out_dir: str | Path, settings: RefereeSettings, quiet: bool = Fa
     check_version()  # before any training: the second run needs rsl-rl-lib
     base = referee_config(settings)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    meta = out / "referee.json"
-    wanted = dataclasses.asdict(settings)
-    if meta.exists():
-        saved = json.loads(meta.read_text())
-        diff = {k: (saved.get(k), v) for k, v in wanted.items() if saved.get(k) != v}
-        if diff:
-            raise ConfigError(f"{meta} was started with other settings {diff} (saved, requested): use another "
-                              "--out-dir or the same settings to resume")
-    else:
-        meta.write_text(json.dumps(wanted, indent=2) + "\n")
+    _claim_out_dir(out, "referee.json", dataclasses.asdict(settings))
     command = (f"sparsewalk experiment referee --budget {settings.budget} --preset {settings.preset} "
                f"--num-envs {settings.num_envs} --seed {settings.seed} --episodes {settings.episodes}")
     for algo in tqdm(REFEREE_ALGOS, desc="referee", unit="run", disable=quiet):

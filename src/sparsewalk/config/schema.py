@@ -596,8 +596,8 @@ class PPOConfig:
     map_encoder: tuple[int, ...] = ()
     """MLP policies with heightmap inputs (hmap_gt): hidden sizes of an ELU MLP that encodes the heightmaps
     (H^b and H^f) of the actor and of the critic, each its own, before their MLPs; the last size is the
-    encoding. () (the default, legged_gym's and the paper's) feeds the maps in directly. (128, 64) makes the
-    update about 1.5x cheaper (docs/model.md)."""
+    encoding. () (the default, legged_gym's and the paper's) feeds the maps in directly. (128, 64) cuts the
+    teacher's update to about 0.85x, the whole iteration to about 0.9x (docs/model.md)."""
 
     def __post_init__(self) -> None:
         _check(isinstance(self.map_encoder, (tuple, list)) and all(isinstance(h, int) and h > 0

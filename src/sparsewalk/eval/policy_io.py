@@ -32,7 +32,6 @@ def load_policy(path: str | Path, preset: str | None = None) -> tuple[ActorCriti
             )
     from sparsewalk.env.observations import obs_dims
 
-    p = cfg.ppo
     actor_dim, critic_dim = obs_dims(cfg.env)
     if cfg.model.kind == "paper":
         from sparsewalk.models.paper import PaperPolicy
