@@ -81,7 +81,10 @@ def test_tiny_recipe_comparison_runs_resumes_and_writes_its_figures(tmp_path, ca
     assert soft["env"]["soft_terrain_iterations"] == 1 and soft["train"]["max_iterations"] == 3
     prog = json.loads((out / "progressive" / "config.json").read_text())
     assert prog["env"]["soft_terrain_iterations"] == 0 and prog["env"]["terrain"] == "mixed"
-    for r in ("progressive", "soft"):
+    assert prog["env"]["curriculum"]["adaptive_types"] == 0.0
+    adaptive = json.loads((out / "adaptive" / "config.json").read_text())
+    assert adaptive["env"]["curriculum"]["adaptive_types"] == 0.75 and adaptive["env"]["soft_terrain_iterations"] == 0
+    for r in ("progressive", "soft", "adaptive"):
         rows = json.loads((out / r / "crossing_report.json").read_text())["results"]
         assert len(rows) == 5 and all(x["env_steps"] == 288 for x in rows)
         assert (out / r / "crossing_report_matrix.png").stat().st_size > 1000

@@ -356,6 +356,40 @@ def test_progressive_curriculum():
     assert set(adv.tolist()) == {t["stepping_stones_high"], t["balance_beams"], t["stepping_beams"]}
 
 
+def test_adaptive_types_send_more_envs_to_the_type_that_fails():
+    n = 3000
+    t = {name: i for i, name in enumerate(TERRAIN_TYPES)}
+    cfg = CurriculumConfig(p_max=1.0, progress_start=0, progress_end=1, class_weights=(1.0, 0.0, 0.0),
+                           adaptive_types=0.75)
+    cur = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(0))
+    cur.set_iteration(10)
+    ids = torch.arange(n)
+    cur.sample_types(ids)
+    # no episode has ended yet: uniform over the three advanced types
+    assert torch.allclose(cur.advanced_weights(), torch.full((3,), 1 / 3, dtype=torch.float64))
+    for _ in range(50):  # balance-beam episodes move down a level, the others up
+        beams = cur.type == t["balance_beams"]
+        cur.level[:] = 5
+        distance = torch.where(beams, torch.tensor(0.5), torch.tensor(5.0))
+        cur.update_levels(ids, distance, torch.full((n,), 8.0), torch.full((n,), 6.0))
+        cur.sample_types(ids)
+    f = cur.failure_rates()
+    assert f[1] > 0.9 and f[0] < 0.1 and f[2] < 0.1  # ADVANCED_TYPES order: stones high, balance, stepping beams
+    w = cur.advanced_weights()
+    assert w.sum().item() == pytest.approx(1.0) and w[1] > 0.75 and min(w[0], w[2]) >= 0.25 / 3
+    share = (cur.type == t["balance_beams"]).float().mean()
+    assert abs(share - w[1]) < 0.04  # the draws follow the weights
+    stats = cur.level_stats()
+    assert stats["terrain/fail_balance_beams"] == pytest.approx(f[1].item())
+    assert stats["terrain/draw_balance_beams"] == pytest.approx(w[1].item())
+    # resume: the counts travel with the curriculum's state
+    other = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(1))
+    other.load_state_dict(cur.state_dict())
+    assert torch.equal(other.advanced_weights(), w)
+    with pytest.raises(ConfigError, match="adaptive_types"):
+        CurriculumConfig(adaptive_types=1.5)
+
+
 def test_fused_heightmap_kernel_matches_the_torch_path():
     from sparsewalk.sensors import heightmap as hm
 

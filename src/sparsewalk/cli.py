@@ -365,9 +365,10 @@ class RecipesCommand:
 
     budget: int
     """Env steps per recipe (rounded up to whole PPO iterations)."""
-    recipes: str = "progressive,soft"
+    recipes: str = "progressive,soft,adaptive"
     """Comma-separated recipes: progressive (the paper's curriculum on the real tiles), soft (soft terrain for
-    the first --soft-fraction of the budget, then the real tiles)."""
+    the first --soft-fraction of the budget, then the real tiles), adaptive (progressive, with the advanced
+    sparse types drawn more often where they fail: --env.curriculum.adaptive-types 0.75)."""
     out_dir: str = "experiments/recipes"
     """Experiment directory: one run dir per recipe, recipes.json and index.md."""
     num_envs: int = 1024

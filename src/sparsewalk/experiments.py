@@ -124,9 +124,12 @@ def _train_and_evaluate(out: Path, meta_name: str, wanted: dict, configs: dict, 
 
 
 # -- recipes (issue 23): how many env steps a training recipe needs to climb the levels -----------------------
-RECIPES = ("progressive", "soft")
+RECIPES = ("progressive", "soft", "adaptive")
 """progressive: the paper's progressive curriculum on the real tiles from the start; soft: the same with soft
-terrain (BeamDojo's stage 1) for the first ``soft_fraction`` of the budget, then the real tiles."""
+terrain (BeamDojo's stage 1) for the first ``soft_fraction`` of the budget, then the real tiles; adaptive: the
+progressive curriculum with ``ADAPTIVE_SHARE`` of its advanced-type draws weighted by each type's failure rate
+(``CurriculumConfig.adaptive_types``)."""
+ADAPTIVE_SHARE = 0.75
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,6 +178,9 @@ def recipe_config(name: str, settings: RecipeSettings):
             raise ConfigError(f"invalid --soft-fraction {settings.soft_fraction}: the soft stage must be at least "
                               f"one iteration and end before the budget's {settings.iterations(cfg)} iterations")
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, soft_terrain_iterations=n))
+    if name == "adaptive":
+        cur = dataclasses.replace(cfg.env.curriculum, adaptive_types=ADAPTIVE_SHARE)
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, curriculum=cur))
     return cfg
 
 

@@ -318,6 +318,12 @@ class CurriculumConfig:
     spawn_on_track: float = 0.0
     """Probability that an env starts on a random foothold of the sparse part (centred on a stone or beam at
     least 0.15 m wide) instead of the start platform; such episodes do not move the level curriculum."""
+    adaptive_types: float = 0.0
+    """Share of the progressive curriculum's draws among the advanced sparse types (higher-randomness stones,
+    balance beams, stepping beams) weighted by how often each type fails: a type is drawn with probability
+    (1 - a) / 3 + a x f / sum(f), f its failure rate (the share of its ended episodes that moved down a level,
+    a moving average over about 200 env steps). 0 is the paper's uniform draw; a training aid that sends more
+    envs to the type that lags (docs/terrain.md)."""
     soft_promote_miss: float = 0.1
     """Soft terrain: an env moves up a level only if at most this share of its touchdowns were over pits."""
     soft_demote_miss: float = 0.3
@@ -331,6 +337,8 @@ class CurriculumConfig:
                "shares with 0 <= promote <= demote <= 1")
         _check(0 <= self.max_init_level < NUM_LEVELS, "CurriculumConfig.max_init_level", self.max_init_level,
                f"0-{NUM_LEVELS - 1}")
+        _check(0 <= self.adaptive_types <= 1, "CurriculumConfig.adaptive_types", self.adaptive_types,
+               "a share in [0, 1] (0: uniform over the advanced types)")
         _check(0 <= self.p_max <= 1, "CurriculumConfig.p_max", self.p_max, "0 <= p_max <= 1")
         _check(0 <= self.progress_start < self.progress_end, "CurriculumConfig.progress_start/progress_end",
                (self.progress_start, self.progress_end), "0 <= T_start < T_end")

@@ -10,6 +10,8 @@ from sparsewalk.terrain.world import TerrainPool
 SPARSE_TYPES = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams")
 ADVANCED_TYPES = ("stepping_stones_high", "balance_beams", "stepping_beams")
 """Where the progressive curriculum sends sparse-class envs with probability p_prog."""
+FAIL_DECAY = 0.995
+"""Per-update decay of the advanced types' failure counts (``adaptive_types``): a memory of ~200 env steps."""
 
 
 def p_prog(iteration: float, cfg: CurriculumConfig) -> float:
@@ -58,6 +60,11 @@ class TerrainCurriculum:
             for lv, ids in per_level.items():
                 table[t[name], lv, : len(ids)] = torch.tensor(ids)
         self.table = table
+        self.adv_ids = torch.tensor([t[name] for name in ADVANCED_TYPES]) if mode == "mixed" else None
+        self.fails = torch.ones(len(ADVANCED_TYPES), dtype=torch.float64)
+        self.ended = torch.ones(len(ADVANCED_TYPES), dtype=torch.float64)
+        """Decayed counts of the advanced types' ended episodes that moved down a level, and of all of them
+        (one of each to start: the first draws are uniform)."""
 
     def set_iteration(self, iteration: int) -> None:
         self.iteration = iteration
@@ -77,6 +84,10 @@ class TerrainCurriculum:
             up &= ~soft | (miss <= self.cfg.soft_promote_miss)
             down |= soft & (miss > self.cfg.soft_demote_miss)
         down &= ~up
+        if self.adv_ids is not None:
+            on = self.type[ids][:, None] == self.adv_ids[None]  # (k, 3)
+            self.fails = FAIL_DECAY * self.fails + (on & down[:, None]).sum(0)
+            self.ended = FAIL_DECAY * self.ended + on.sum(0)
         lv = self.level[ids] + up.long() - down.long()
         top = lv >= NUM_LEVELS
         lv = torch.where(top, torch.randint(0, NUM_LEVELS, lv.shape, generator=self.gen), lv)
@@ -91,7 +102,11 @@ class TerrainCurriculum:
         k = len(ids)
         sparse = torch.full((k,), t["stepping_stones_low"])
         if self.cfg.progressive:
-            adv = torch.tensor([t[n] for n in ADVANCED_TYPES])[torch.randint(0, 3, (k,), generator=self.gen)]
+            if self.cfg.adaptive_types > 0:
+                pick = torch.multinomial(self.advanced_weights(), k, replacement=True, generator=self.gen)
+            else:  # the paper's uniform draw (and the same random stream as before the option)
+                pick = torch.randint(0, 3, (k,), generator=self.gen)
+            adv = self.adv_ids[pick]
             go = torch.rand(k, generator=self.gen) < p_prog(self.iteration, self.cfg)
             sparse = torch.where(go, adv, sparse)
         else:
@@ -99,6 +114,16 @@ class TerrainCurriculum:
         out = torch.where(cls == 0, sparse, torch.where(cls == 1, torch.full_like(sparse, t["gaps"]),
                                                          torch.full_like(sparse, t["flat"])))
         self.type[ids] = out
+
+    def failure_rates(self) -> torch.Tensor:
+        """(3,): the share of each advanced type's recent ended episodes that moved down a level."""
+        return self.fails / self.ended.clamp(min=1e-9)
+
+    def advanced_weights(self) -> torch.Tensor:
+        """(3,): the probabilities of the advanced types in a progressive draw (``adaptive_types``)."""
+        a, f = self.cfg.adaptive_types, self.failure_rates()
+        share = f / f.sum() if f.sum() > 0 else torch.full_like(f, 1 / len(f))
+        return (1 - a) / len(f) + a * share
 
     def sample_tiles(self, ids: torch.Tensor) -> torch.Tensor:
         """Draw types (and a random variant) for ``ids``; returns their pool indices."""
@@ -115,13 +140,20 @@ class TerrainCurriculum:
             m = self.type == t
             if m.any() and name != "flat":
                 out[f"terrain/level_{name}"] = self.level[m].float().mean().item()
+        if self.adv_ids is not None and self.cfg.progressive:
+            for name, f, w in zip(ADVANCED_TYPES, self.failure_rates().tolist(), self.advanced_weights().tolist()):
+                out[f"terrain/fail_{name}"] = f
+                if self.cfg.adaptive_types > 0:
+                    out[f"terrain/draw_{name}"] = w
         return out
 
     def state_dict(self) -> dict:
         return {"type": self.type.clone(), "level": self.level.clone(), "levels": self.levels.clone(),
-                "iteration": self.iteration}
+                "iteration": self.iteration, "fails": self.fails.clone(), "ended": self.ended.clone()}
 
     def load_state_dict(self, st: dict) -> None:
         self.type, self.level, self.iteration = st["type"].clone(), st["level"].clone(), st["iteration"]
         # a checkpoint from before the per-type levels: every type starts at the env's one level
         self.levels = st["levels"].clone() if "levels" in st else self.level[:, None].repeat(1, len(self.pool.types))
+        if "fails" in st:  # older checkpoints: the counts start afresh (uniform)
+            self.fails, self.ended = st["fails"].clone(), st["ended"].clone()
