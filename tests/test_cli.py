@@ -75,6 +75,19 @@ def test_train_then_resume_continues_the_iteration_count(tiny_run, capsys):
     assert len((tiny_run / "metrics.jsonl").read_text().splitlines()) == 3
 
 
+def test_a_copied_run_dir_resumes_where_it_is_now(tiny_run, tmp_path, capsys):
+    import shutil
+
+    moved = tmp_path / "moved"
+    shutil.copytree(tiny_run, moved)  # a run dir copied elsewhere (a campaign continues from a comparison's run)
+    n = len((moved / "metrics.jsonl").read_text().splitlines())
+    code, out, _ = run(["train", "--quiet", "--resume", "--train.run-dir", str(moved),
+                        "--train.max-iterations", str(n + 1), *TINY], capsys)
+    assert code == 0 and f"iterations={n + 1}" in out
+    assert len((moved / "metrics.jsonl").read_text().splitlines()) == n + 1
+    assert len((tiny_run / "metrics.jsonl").read_text().splitlines()) == n  # the original is left alone
+
+
 def test_resume_with_a_different_config_is_refused(tiny_run, capsys):
     args = [a if a != "16" else "32" for a in TINY]
     code, _, err = run(["train", "--quiet", "--resume", "--train.run-dir", str(tiny_run), *args], capsys)

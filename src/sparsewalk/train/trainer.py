@@ -122,7 +122,8 @@ class Trainer:
         if resume:
             path, payload = load_resumable(self.run_dir)
             saved: Config = payload["config_obj"]
-            diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations", "train.device"))
+            # the run dir may have been moved or copied: --train.run-dir names where it is now
+            diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations", "train.device", "train.run_dir"))
             if diffs:
                 raise ckpt.CheckpointError(
                     f"cannot resume {path}: the requested config differs from the checkpoint's in "
