@@ -158,3 +158,19 @@ def test_learning_comparison_script_trains_resumes_and_plots(tmp_path):
         lc.main([*args[:3], "64", *args[4:]])
     with pytest.raises(SystemExit, match="at least two"):
         lc.main(["--out", str(tmp_path / "x"), "--budget", "32", "--run", "a=--ppo.epochs 1"])
+
+
+def test_the_campaign_preset_is_the_winning_recipe():
+    from sparsewalk.config import get_preset
+    from sparsewalk.config.presets import CAMPAIGN_ADAPTIVE_TYPES
+    from sparsewalk.experiments import RecipeSettings, recipe_config
+    from sparsewalk.train.checkpoint import config_diff
+
+    winner = "adaptive" if CAMPAIGN_ADAPTIVE_TYPES > 0 else "progressive"
+    recipe = recipe_config(winner, RecipeSettings(budget=10_000_000))
+    preset = get_preset("hmap_gt_campaign")
+    diffs = sorted(d.split(":")[0] for d in config_diff(recipe, preset))
+    assert diffs == ["preset", "train.max_iterations", "train.run_dir"]
+    assert preset.env.curriculum.adaptive_types == CAMPAIGN_ADAPTIVE_TYPES
+    # the paper's hmap_gt keeps the paper's settings
+    assert get_preset("hmap_gt").env.curriculum.adaptive_types == 0.0 and get_preset("hmap_gt").ppo.epochs == 5

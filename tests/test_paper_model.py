@@ -40,6 +40,7 @@ def test_every_preset_sets_its_published_run_length():
 
     lengths = {name: make().train.max_iterations for name, make in PRESETS.items()}
     assert lengths.pop("flat_blind") == 500 and lengths.pop("hmap_gt") == 400
+    assert lengths.pop("hmap_gt_campaign") == 4000  # a campaign across sessions, resumed
     assert set(lengths.values()) == {3000}  # proposed and its ablations: no single published run
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from sparsewalk.config import ConfigError, get_preset
+from sparsewalk.config.presets import campaign_teacher_settings
 
 SUITE = ("proposed", "hmap_gt", "no_adasmpl", "no_ftedge", "no_terprog", "no_trcr", "no_prop", "no_gru",
          "no_refine", "no_hf")
@@ -154,17 +155,12 @@ def recipe_base(settings: RecipeSettings):
     progressive curriculum ramping over the first 300 iterations, forward commands 0.4-1.0 m/s steered back to
     the track, a quarter of the episodes started on the track, 3 PPO epochs, a foot in a pit ends training
     episodes."""
-    base = get_preset("hmap_gt")
+    base = campaign_teacher_settings(get_preset("hmap_gt"))
     e = base.env
     return dataclasses.replace(
         base,
-        env=dataclasses.replace(
-            e, num_envs=settings.num_envs,
-            commands=dataclasses.replace(e.commands, lin_vel_x=(0.4, 1.0), heading_gain=1.0),
-            curriculum=dataclasses.replace(e.curriculum, spawn_on_track=0.25, progress_start=0, progress_end=300,
-                                           variants=settings.variants),
-            termination=dataclasses.replace(e.termination, foot_in_pit=0.15)),
-        ppo=dataclasses.replace(base.ppo, epochs=3),
+        env=dataclasses.replace(e, num_envs=settings.num_envs,
+                                curriculum=dataclasses.replace(e.curriculum, variants=settings.variants)),
         train=dataclasses.replace(base.train, init_from=settings.init_from))
 
 
@@ -190,7 +186,9 @@ def run_recipes(out_dir: str | Path, settings: RecipeSettings, recipes: tuple[st
     comparison (``out_dir/index.md``); done runs are skipped, an interrupted one resumes."""
     configs = {name: recipe_config(name, settings) for name in recipes}
     command = (f"sparsewalk experiment recipes --budget {settings.budget} --num-envs {settings.num_envs} "
-               f"--seed {settings.seed}" + (f" --init-from {settings.init_from}" if settings.init_from else ""))
+               f"--seed {settings.seed} --robots {settings.robots} --tiles {settings.tiles} "
+               f"--recipes {','.join(recipes)} --out-dir {out_dir}" + (f" --init-from {settings.init_from}" if settings.init_from else "")
+               + (f" --soft-fraction {settings.soft_fraction}" if "soft" in recipes else ""))
     done = _train_and_evaluate(Path(out_dir), "recipes.json", dataclasses.asdict(settings), configs, settings,
                                "recipes", command, quiet)
     write_recipe_comparison(done, Path(out_dir), command)

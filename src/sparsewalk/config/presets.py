@@ -35,6 +35,41 @@ def hmap_gt() -> Config:
     )
 
 
+CAMPAIGN_ITERATIONS = 4000
+"""The campaign teacher runs for days across sessions (about 98 M env steps at 1,024 envs); it is resumed and
+checkpointed, so the default only bounds a run."""
+
+
+def campaign_teacher_settings(base: Config, adaptive_types: float = 0.0) -> Config:
+    """The campaign's training settings on top of ``base`` (an ``hmap_gt`` config), as checkpoints/README.md
+    describes them: forward commands 0.4-1.0 m/s steered back to the track, a quarter of the episodes started
+    on the track, the progressive curriculum ramped over the first 300 iterations, 3 PPO epochs, and a foot
+    more than 0.15 m below the tops ends a training episode. The preset keeps ``base``'s name."""
+    e = base.env
+    return dataclasses.replace(
+        base,
+        env=dataclasses.replace(
+            e, commands=dataclasses.replace(e.commands, lin_vel_x=(0.4, 1.0), heading_gain=1.0),
+            curriculum=dataclasses.replace(e.curriculum, spawn_on_track=0.25, progress_start=0, progress_end=300,
+                                           adaptive_types=adaptive_types),
+            termination=dataclasses.replace(e.termination, foot_in_pit=0.15)),
+        ppo=dataclasses.replace(base.ppo, epochs=3))
+
+
+CAMPAIGN_ADAPTIVE_TYPES = 0.75
+"""The campaign preset's ``adaptive_types``: the recipe comparison's winner (docs/recipes/index.md)."""
+
+
+def hmap_gt_campaign() -> Config:
+    """The campaign's teacher recipe (issue 23's winner, docs/recipes/index.md): ``hmap_gt`` with the campaign's
+    commands, on-track starts, 3 PPO epochs, foot-in-pit ends and adaptive draws of the advanced sparse
+    types. A training recipe of ours, not the paper's: ``hmap_gt`` keeps the paper's settings."""
+    base = campaign_teacher_settings(hmap_gt(), CAMPAIGN_ADAPTIVE_TYPES)
+    return dataclasses.replace(base, preset="hmap_gt_campaign",
+                               train=dataclasses.replace(base.train, run_dir="runs/hmap_gt_campaign",
+                                                         max_iterations=CAMPAIGN_ITERATIONS))
+
+
 def proposed() -> Config:
     """The paper's method: depth + proprioception, T-RCr (rough MLP + U-Net refine) feeding the I-E
     estimator, asymmetric actor-critic, AdaSmpl, feet-edge reward, terrain progressive curriculum."""
@@ -84,6 +119,7 @@ ABLATIONS: dict[str, Callable[[], Config]] = {
 PRESETS: dict[str, Callable[[], Config]] = {
     "flat_blind": flat_blind,
     "hmap_gt": hmap_gt,
+    "hmap_gt_campaign": hmap_gt_campaign,
     "proposed": proposed,
     **ABLATIONS,
 }
