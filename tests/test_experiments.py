@@ -92,6 +92,8 @@ def test_tiny_recipe_comparison_runs_resumes_and_writes_its_figures(tmp_path, ca
     assert "levels.png" in text and "## soft" in text and "--budget 288" in text
     assert (out / "levels.png").stat().st_size > 1000
     assert "(soft_matrix.png)" in text and (out / "soft_matrix.png").stat().st_size > 1000  # the folder stands alone
+    assert "(adaptive_draws.png)" in text and (out / "adaptive_draws.png").stat().st_size > 1000
+    assert not (out / "progressive_draws.png").exists()  # only a recipe with adaptive draws has them
     stamp = (out / "soft" / "crossing_report.json").stat().st_mtime
     assert main(args) == 0  # done runs are skipped
     assert (out / "soft" / "crossing_report.json").stat().st_mtime == stamp

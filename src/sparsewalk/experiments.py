@@ -222,6 +222,9 @@ def write_recipe_comparison(run_dirs: list[Path], out: Path, command: str) -> Pa
     plt.close(fig)
     md = ["# Training recipes: terrain levels reached per env step", "", f"Command: `{command}`.", "",
           "![mean training level per type](levels.png)", ""]
+    for r in runs:  # a recipe with adaptive type draws: its failure rates and draw probabilities
+        if _plot_draws(r, out / f"{r['dir'].name}_draws.png"):
+            md += [f"![{r['dir'].name}: failure rates and draw probabilities]({r['dir'].name}_draws.png)", ""]
     for r in runs:
         steps = r["metrics"][-1].get("env_steps", 0) if r["metrics"] else 0
         png = matrix_path(r["dir"] / "crossing_report.json")
@@ -237,6 +240,33 @@ def write_recipe_comparison(run_dirs: list[Path], out: Path, command: str) -> Pa
     index = out / "index.md"
     index.write_text("\n".join(md))
     return index
+
+
+def _plot_draws(run: dict, path: Path) -> bool:
+    """The failure rate and draw probability of each advanced type against env steps, for a run with adaptive
+    type draws (``terrain/draw_<type>`` in its metrics); False, and nothing written, for any other run."""
+    import matplotlib.pyplot as plt
+
+    from sparsewalk.terrain.curriculum import ADVANCED_TYPES
+
+    ms = [m for m in run["metrics"] if f"terrain/draw_{ADVANCED_TYPES[0]}" in m]
+    if not ms:
+        return False
+    x = [m["env_steps"] / 1e6 for m in ms]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    for k, t in enumerate(ADVANCED_TYPES):
+        axes[0].plot(x, [m.get(f"terrain/fail_{t}", float("nan")) for m in ms], color=f"C{k}", label=t)
+        axes[1].plot(x, [m[f"terrain/draw_{t}"] for m in ms], color=f"C{k}", label=t)
+    axes[0].set_title("failure rate (share of ended episodes moved down)", fontsize=9)
+    axes[1].set_title("draw probability among the advanced types", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("env steps [M]")
+        ax.set_ylim(0, 1)
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return True
 
 
 # -- report ------------------------------------------------------------------------------------------
