@@ -19,7 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from sparsewalk.config import ConfigError, get_preset
-from sparsewalk.config.presets import campaign_teacher_settings
+from sparsewalk.config.presets import CAMPAIGN_ADAPTIVE_TYPES, campaign_teacher_settings
 
 SUITE = ("proposed", "hmap_gt", "no_adasmpl", "no_ftedge", "no_terprog", "no_trcr", "no_prop", "no_gru",
          "no_refine", "no_hf")
@@ -128,9 +128,8 @@ def _train_and_evaluate(out: Path, meta_name: str, wanted: dict, configs: dict, 
 RECIPES = ("progressive", "soft", "adaptive")
 """progressive: the paper's progressive curriculum on the real tiles from the start; soft: the same with soft
 terrain (BeamDojo's stage 1) for the first ``soft_fraction`` of the budget, then the real tiles; adaptive: the
-progressive curriculum with ``ADAPTIVE_SHARE`` of its advanced-type draws weighted by each type's failure rate
-(``CurriculumConfig.adaptive_types``)."""
-ADAPTIVE_SHARE = 0.75
+progressive curriculum with ``CAMPAIGN_ADAPTIVE_TYPES`` (0.75) of its advanced-type draws weighted by each type's
+failure rate (``CurriculumConfig.adaptive_types``; the preset hmap_gt_campaign is this recipe)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,12 +149,10 @@ class RecipeSettings:
         return budget_iterations(self.budget, self.num_envs, cfg)
 
 
-def recipe_base(settings: RecipeSettings):
-    """The teacher (``hmap_gt``) as the campaign trains it (checkpoints/README.md): mixed terrain with the
-    progressive curriculum ramping over the first 300 iterations, forward commands 0.4-1.0 m/s steered back to
-    the track, a quarter of the episodes started on the track, 3 PPO epochs, a foot in a pit ends training
-    episodes."""
-    base = campaign_teacher_settings(get_preset("hmap_gt"))
+def recipe_base(settings: RecipeSettings, adaptive_types: float = 0.0):
+    """The teacher (``hmap_gt``) with the campaign's settings (``campaign_teacher_settings``) at the comparison's
+    env count, tile variants and warm start."""
+    base = campaign_teacher_settings(get_preset("hmap_gt"), adaptive_types)
     e = base.env
     return dataclasses.replace(
         base,
@@ -167,16 +164,13 @@ def recipe_base(settings: RecipeSettings):
 def recipe_config(name: str, settings: RecipeSettings):
     if name not in RECIPES:
         raise ConfigError(f"unknown recipe {name!r}: allowed {list(RECIPES)}")
-    cfg = recipe_base(settings)
+    cfg = recipe_base(settings, CAMPAIGN_ADAPTIVE_TYPES if name == "adaptive" else 0.0)
     if name == "soft":
         n = int(settings.soft_fraction * settings.iterations(cfg))
         if not 0 < n < settings.iterations(cfg):
             raise ConfigError(f"invalid --soft-fraction {settings.soft_fraction}: the soft stage must be at least "
                               f"one iteration and end before the budget's {settings.iterations(cfg)} iterations")
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, soft_terrain_iterations=n))
-    if name == "adaptive":
-        cur = dataclasses.replace(cfg.env.curriculum, adaptive_types=ADAPTIVE_SHARE)
-        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, curriculum=cur))
     return cfg
 
 
@@ -187,7 +181,8 @@ def run_recipes(out_dir: str | Path, settings: RecipeSettings, recipes: tuple[st
     configs = {name: recipe_config(name, settings) for name in recipes}
     command = (f"sparsewalk experiment recipes --budget {settings.budget} --num-envs {settings.num_envs} "
                f"--seed {settings.seed} --robots {settings.robots} --tiles {settings.tiles} "
-               f"--recipes {','.join(recipes)} --out-dir {out_dir}" + (f" --init-from {settings.init_from}" if settings.init_from else "")
+               f"--recipes {','.join(recipes)} --out-dir {out_dir}"
+               + (f" --init-from {settings.init_from}" if settings.init_from else "")
                + (f" --soft-fraction {settings.soft_fraction}" if "soft" in recipes else ""))
     done = _train_and_evaluate(Path(out_dir), "recipes.json", dataclasses.asdict(settings), configs, settings,
                                "recipes", command, quiet)

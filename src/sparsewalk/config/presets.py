@@ -57,7 +57,8 @@ def campaign_teacher_settings(base: Config, adaptive_types: float = 0.0) -> Conf
 
 
 CAMPAIGN_ADAPTIVE_TYPES = 0.75
-"""The campaign preset's ``adaptive_types``: the recipe comparison's winner (docs/recipes/index.md)."""
+"""``adaptive_types`` of the recipe comparison's ``adaptive`` recipe, the winner, and so of the campaign preset
+(docs/recipes/index.md)."""
 
 
 def hmap_gt_campaign() -> Config:
