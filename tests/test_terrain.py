@@ -390,6 +390,42 @@ def test_adaptive_types_send_more_envs_to_the_type_that_fails():
         CurriculumConfig(adaptive_types=1.5)
 
 
+def test_revisit_plays_easier_levels_without_moving_the_curriculum():
+    n = 4000
+    cfg = CurriculumConfig(revisit=0.25)
+    cur = TerrainCurriculum(cfg, _FakePool(), n, "stepping_stones_low", -1, torch.Generator().manual_seed(0))
+    cur.level[:] = torch.arange(n) % 10
+    ids = torch.arange(n)
+    played = cur.sample_tiles(ids) % 10  # _FakePool: tile index = 10 x type + level
+    back = cur.revisit
+    assert torch.equal(played[~back], cur.level[~back])  # the others play their own level
+    assert torch.all(played[back] < cur.level[back])  # revisiting envs play an easier one
+    assert not back[cur.level == 0].any()  # nothing below level 0
+    assert abs(back[cur.level > 0].float().mean() - 0.25) < 0.03
+    assert set(played[back & (cur.level == 9)].tolist()) == set(range(9))  # uniform over the easier levels
+    # their outcome moves nothing; the others move as usual
+    before = cur.level.clone()
+    cur.update_levels(ids, torch.full((n,), 5.0), torch.full((n,), 8.0), torch.full((n,), 6.0))
+    assert torch.equal(cur.level[back], before[back])
+    up = ~back & (before < 9)
+    assert torch.equal(cur.level[up], before[up] + 1)
+    # resume: the flags travel with the state; a checkpoint from before the option has none
+    other = TerrainCurriculum(cfg, _FakePool(), n, "stepping_stones_low", -1, torch.Generator().manual_seed(1))
+    other.load_state_dict(cur.state_dict())
+    assert torch.equal(other.revisit, back)
+    st = cur.state_dict()
+    del st["revisit"]
+    other.load_state_dict(st)
+    assert not other.revisit.any()
+    # off (the default): every episode at the env's own level
+    off = TerrainCurriculum(CurriculumConfig(), _FakePool(), n, "stepping_stones_low", -1,
+                            torch.Generator().manual_seed(0))
+    off.level[:] = torch.arange(n) % 10
+    assert torch.equal(off.sample_tiles(ids) % 10, off.level) and not off.revisit.any()
+    with pytest.raises(ConfigError, match="revisit"):
+        CurriculumConfig(revisit=1.0)
+
+
 def test_fused_heightmap_kernel_matches_the_torch_path():
     from sparsewalk.sensors import heightmap as hm
 

@@ -324,6 +324,11 @@ class CurriculumConfig:
     (1 - a) / 3 + a x f / sum(f), f its failure rate (the share of its ended episodes that moved down a level,
     a moving average over about 200 env steps). 0 is the paper's uniform draw; a training aid that sends more
     envs to the type that lags (docs/terrain.md)."""
+    revisit: float = 0.0
+    """Probability that an episode is played at an easier level than the env has reached on its tile type,
+    drawn uniformly from 0 to one below it; such episodes do not move the level curriculum. 0 (the paper) plays
+    every episode at the env's level. A training aid against forgetting the easy levels that the curriculum
+    has left behind (docs/terrain.md)."""
     soft_promote_miss: float = 0.1
     """Soft terrain: an env moves up a level only if at most this share of its touchdowns were over pits."""
     soft_demote_miss: float = 0.3
@@ -339,6 +344,8 @@ class CurriculumConfig:
                f"0-{NUM_LEVELS - 1}")
         _check(0 <= self.adaptive_types <= 1, "CurriculumConfig.adaptive_types", self.adaptive_types,
                "a share in [0, 1] (0: uniform over the advanced types)")
+        _check(0 <= self.revisit < 1, "CurriculumConfig.revisit", self.revisit,
+               "a probability in [0, 1) (0: every episode at the env's level)")
         _check(0 <= self.p_max <= 1, "CurriculumConfig.p_max", self.p_max, "0 <= p_max <= 1")
         _check(0 <= self.progress_start < self.progress_end, "CurriculumConfig.progress_start/progress_end",
                (self.progress_start, self.progress_end), "0 <= T_start < T_end")

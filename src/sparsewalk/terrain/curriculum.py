@@ -65,6 +65,8 @@ class TerrainCurriculum:
         self.ended = torch.ones(len(ADVANCED_TYPES), dtype=torch.float64)
         """Decayed counts of the advanced types' ended episodes that moved down a level, and of all of them
         (one of each to start: the first draws are uniform)."""
+        self.revisit = torch.zeros(n, dtype=torch.bool)
+        """Envs whose episode plays an easier level than ``level`` (``cfg.revisit``): it does not move the level."""
 
     def set_iteration(self, iteration: int) -> None:
         self.iteration = iteration
@@ -75,7 +77,12 @@ class TerrainCurriculum:
         commanded distance; envs promoted past the last level restart at a random level (Rudin et al.).
         ``miss`` (soft terrain, NaN elsewhere): the share of touchdowns over pits, which must also be small to
         move up, and moves down when large, since nothing falls there."""
-        if self.fixed_level >= 0 or not self.cfg.level_curriculum or len(ids) == 0:
+        if self.fixed_level >= 0 or not self.cfg.level_curriculum:
+            return
+        keep = ~self.revisit[ids]  # an episode on an easier level says nothing about the env's own level
+        ids, distance, commanded, track_length = ids[keep], distance[keep], commanded[keep], track_length[keep]
+        miss = miss[keep] if miss is not None else None
+        if len(ids) == 0:
             return
         up = distance > track_length / 2
         down = distance < commanded * 0.5
@@ -131,7 +138,14 @@ class TerrainCurriculum:
         self.sample_types(ids)
         self.level[ids] = self.levels[ids, self.type[ids]]
         v = torch.randint(0, self.variants, (len(ids),), generator=self.gen)
-        return self.table[self.type[ids], self.level[ids], v]
+        play = self.level[ids]
+        if self.cfg.revisit > 0 and self.fixed_level < 0 and self.cfg.level_curriculum:
+            # drawn only when on: the random stream of other runs is unchanged
+            easier = (torch.rand(len(ids), generator=self.gen) * play).long()  # uniform in 0..level-1
+            back = (torch.rand(len(ids), generator=self.gen) < self.cfg.revisit) & (play > 0)
+            play = torch.where(back, easier, play)
+            self.revisit[ids] = back
+        return self.table[self.type[ids], play, v]
 
     def level_stats(self) -> dict[str, float]:
         """Mean level of the envs on each sparse tile type (and overall), for the logs."""
@@ -149,7 +163,8 @@ class TerrainCurriculum:
 
     def state_dict(self) -> dict:
         return {"type": self.type.clone(), "level": self.level.clone(), "levels": self.levels.clone(),
-                "iteration": self.iteration, "fails": self.fails.clone(), "ended": self.ended.clone()}
+                "iteration": self.iteration, "fails": self.fails.clone(), "ended": self.ended.clone(),
+                "revisit": self.revisit.clone()}
 
     def load_state_dict(self, st: dict) -> None:
         self.type, self.level, self.iteration = st["type"].clone(), st["level"].clone(), st["iteration"]
@@ -157,3 +172,4 @@ class TerrainCurriculum:
         self.levels = st["levels"].clone() if "levels" in st else self.level[:, None].repeat(1, len(self.pool.types))
         if "fails" in st:  # older checkpoints: the counts start afresh (uniform)
             self.fails, self.ended = st["fails"].clone(), st["ended"].clone()
+        self.revisit = st["revisit"].clone() if "revisit" in st else torch.zeros_like(self.level, dtype=torch.bool)
