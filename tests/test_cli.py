@@ -94,6 +94,35 @@ def test_resume_with_a_different_config_is_refused(tiny_run, capsys):
     assert code == 2 and "ppo.actor_hidden" in err and "differs" in err
 
 
+def test_resume_with_named_setting_changes(tiny_run, tmp_path, capsys):
+    import shutil
+
+    rd = tmp_path / "changed"
+    shutil.copytree(tiny_run, rd)
+    n = len((rd / "metrics.jsonl").read_text().splitlines())
+    base = ["train", "--quiet", "--resume", "--train.run-dir", str(rd), *TINY]
+    change = ["--env.curriculum.revisit", "0.2", "--ppo.entropy-coef", "0.005"]
+    code, _, err = run([*base, *change, "--train.max-iterations", str(n + 1)], capsys)
+    assert code == 2 and "env.curriculum.revisit" in err and "--train.resume-changes" in err  # not named: refused
+    code, out, err = run([*base, *change, "--train.max-iterations", str(n + 1), "--train.resume-changes",
+                          "env.curriculum", "ppo.entropy_coef"], capsys)
+    assert code == 0 and f"iterations={n + 1}" in out
+    assert "env.curriculum.revisit: 0.0 -> 0.2" in err and "ppo.entropy_coef: 0.01 -> 0.005" in err
+    log = [json.loads(line) for line in (rd / "config_changes.jsonl").read_text().splitlines()]
+    assert log[-1]["iteration"] == n and len(log[-1]["changes"]) == 2
+    # the new checkpoint holds the new settings: a later resume with them needs no flag
+    code, out, _ = run([*base, *change, "--train.max-iterations", str(n + 2)], capsys)
+    assert code == 0 and f"iterations={n + 2}" in out
+    # settings that a saved state or a tensor shape depends on can't be named
+    with pytest.raises(SystemExit):  # refused while parsing the flags
+        main([*base, "--train.resume-changes", "ppo.actor_hidden"])
+    err = capsys.readouterr().err
+    assert "resume_changes='ppo.actor_hidden'" in err and "allowed" in err and "env.curriculum" in err
+    code, _, err = run([*base, *change, "--env.curriculum.variants", "2", "--train.resume-changes", "env.curriculum"],
+                       capsys)
+    assert code == 2 and "env.curriculum.variants" in err
+
+
 def test_resume_falls_back_to_the_previous_checkpoint_when_the_last_is_truncated(tmp_path, capsys):
     run_dir = tmp_path / "run"
     base = ["train", "--quiet", "--train.run-dir", str(run_dir), "--train.save-interval", "1", *TINY]

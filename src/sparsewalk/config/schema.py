@@ -681,6 +681,29 @@ class ModelConfig:
             _check(isinstance(getattr(self, name), int), f"ModelConfig.{name}", getattr(self, name), allowed)
 
 
+RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "ppo.epochs",
+                     "ppo.minibatches", "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl",
+                     "ppo.max_grad_norm")
+"""What ``--train.resume-changes`` may name: settings read afresh at every step or update."""
+RESUME_FIXED = ("env.curriculum.variants",)
+"""Under RESUME_CHANGEABLE but fixed: the terrain pool's size (the saved curriculum indexes its tiles)."""
+
+
+def _under(name: str, prefix: str) -> bool:
+    return name == prefix or name.startswith(prefix + ".")
+
+
+def resume_changeable(name: str) -> bool:
+    """Whether ``--train.resume-changes`` may name ``name`` (a dotted config field or a section of them)."""
+    return any(_under(name, p) for p in RESUME_CHANGEABLE) and not any(_under(name, f) for f in RESUME_FIXED)
+
+
+def resume_accepts(field: str, names: tuple[str, ...]) -> bool:
+    """Whether a change of the leaf ``field`` on ``--resume`` is allowed by ``--train.resume-changes names``
+    (a named section covers its fields, but never the RESUME_FIXED ones)."""
+    return resume_changeable(field) and any(_under(field, n) for n in names)
+
+
 @dataclass(frozen=True, kw_only=True)
 class TrainConfig:
     """The training run."""
@@ -712,6 +735,12 @@ class TrainConfig:
     often 10-50x lower, and the first full-rate Adam steps would undo what it learned. A policy.pt that does
     not record its rate (written before it did) starts at 1e-5, the bottom of the adaptive range."""
 
+    resume_changes: tuple[str, ...] = ()
+    """On ``--resume``, config fields under these dotted names (e.g. ``env.curriculum.revisit`` or
+    ``env.curriculum``) may differ from the checkpoint's: the run goes on from the saved state with the new
+    values, and each change is printed and appended to ``config_changes.jsonl`` in the run dir. Only the
+    settings that no saved state or tensor shape depends on may change: ``RESUME_CHANGEABLE``."""
+
     teacher: str = ""
     """Distil the paper's model from this checkpoint (a warm start; ``--model.kind paper`` only): an MLP policy
     that sees the ground-truth maps (preset ``hmap_gt``). Its critic, action std and o_t normaliser are
@@ -725,6 +754,9 @@ class TrainConfig:
     """Iterations over which ``teacher_mix`` goes from its first value to its last."""
 
     def __post_init__(self) -> None:
+        for name in self.resume_changes:
+            _check(resume_changeable(name), "TrainConfig.resume_changes", name,
+                   f"fields under {', '.join(RESUME_CHANGEABLE)} (not {', '.join(RESUME_FIXED)})")
         _positive(self, "max_iterations", "save_interval", "teacher_mix_iterations")
         _non_negative(self, "torch_threads", "keep_policies")
         _check(self.keep_policies % self.save_interval == 0, "TrainConfig.keep_policies", self.keep_policies,

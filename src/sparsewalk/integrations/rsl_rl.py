@@ -320,11 +320,7 @@ def train_rsl_rl(cfg: Config, resume: bool = False, quiet: bool = False) -> Path
             saved = Config.from_dict(json.loads((run_dir / "config.json").read_text()))
         except (OSError, ValueError, TypeError, ConfigError) as e:
             raise ckpt.CheckpointError(f"cannot resume {run_dir}: unreadable config.json ({e})") from None
-        diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations", "train.device", "train.run_dir"))
-        if diffs:
-            raise ckpt.CheckpointError(
-                f"cannot resume {run_dir}: the requested config differs from the run's in " + "; ".join(diffs)
-                + " (only train.max_iterations and train.device may change on --resume)")
+        ckpt.resume_check(saved, cfg, run_dir, max(have) + 1)
         if (run_dir / POLICY).is_file():
             with contextlib.suppress(ckpt.CheckpointError):
                 wall0 = float(ckpt.load(run_dir / POLICY).get("wall_time", 0.0))

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -112,6 +114,33 @@ def config_diff(a: Config, b: Config, ignore: tuple[str, ...] = ()) -> list[str]
 
     walk(a.to_dict(), b.to_dict(), "")
     return out
+
+
+RESUME_FREE = ("train.max_iterations", "train.device", "train.run_dir", "train.resume_changes")
+"""Fields that may always differ on ``--resume`` (a moved or copied run dir resumes where it is now)."""
+
+
+def resume_check(saved: Config, cfg: Config, where: Path, iteration: int) -> list[str]:
+    """The config changes a ``--resume`` (at ``iteration``) of the run saved with ``saved`` takes on with ``cfg``: raises
+    CheckpointError for any change that ``cfg.train.resume_changes`` does not allow, else writes the allowed
+    ones (``name: old -> new``) to ``where / config_changes.jsonl`` and returns them."""
+    from sparsewalk.config.schema import RESUME_CHANGEABLE, resume_accepts
+
+    names = cfg.train.resume_changes
+    diffs = config_diff(saved, cfg, ignore=RESUME_FREE)
+    refused = [d for d in diffs if not resume_accepts(d.split(":", 1)[0], names)]
+    if refused:
+        raise CheckpointError(
+            f"cannot resume {where}: the requested config differs from the checkpoint's in " + "; ".join(refused)
+            + " (train.max_iterations and train.device may always change on --resume; name others in"
+            f" --train.resume-changes, which allows fields under {', '.join(RESUME_CHANGEABLE)})")
+    if diffs:
+        line = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "iteration": iteration,
+                "changes": diffs}
+        with open(Path(where) / "config_changes.jsonl", "a") as f:
+            f.write(json.dumps(line) + "\n")
+        print("resuming with changed settings: " + "; ".join(diffs), file=sys.stderr)
+    return diffs
 
 
 def average_policies(paths: list[str | Path]) -> dict[str, Any]:

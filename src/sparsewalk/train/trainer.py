@@ -121,14 +121,8 @@ class Trainer:
         payload = None
         if resume:
             path, payload = load_resumable(self.run_dir)
-            saved: Config = payload["config_obj"]
             # the run dir may have been moved or copied: --train.run-dir names where it is now
-            diffs = ckpt.config_diff(saved, cfg, ignore=("train.max_iterations", "train.device", "train.run_dir"))
-            if diffs:
-                raise ckpt.CheckpointError(
-                    f"cannot resume {path}: the requested config differs from the checkpoint's in "
-                    + "; ".join(diffs) + " (only train.max_iterations and train.device may change on --resume)"
-                )
+            ckpt.resume_check(payload["config_obj"], cfg, self.run_dir, payload["iteration"])
         self.cfg = cfg
         self.rank, self.world_size = dist.world()
         # every rank steps its own envs (its own seed); rank 0 logs and writes checkpoints
