@@ -13,6 +13,7 @@ from typing import Any
 import torch
 
 from sparsewalk.config import Config, ConfigError
+from sparsewalk.config.schema import RESUME_CHANGEABLE, resume_accepts
 
 FORMAT = "sparsewalk-checkpoint-v1"
 
@@ -120,12 +121,11 @@ RESUME_FREE = ("train.max_iterations", "train.device", "train.run_dir", "train.r
 """Fields that may always differ on ``--resume`` (a moved or copied run dir resumes where it is now)."""
 
 
-def resume_check(saved: Config, cfg: Config, where: Path, iteration: int) -> list[str]:
+def resume_check(saved: Config, cfg: Config, where: Path, iteration: int, log: bool = True) -> list[str]:
     """The config changes a ``--resume`` (at ``iteration``) of the run saved with ``saved`` takes on with ``cfg``: raises
-    CheckpointError for any change that ``cfg.train.resume_changes`` does not allow, else writes the allowed
-    ones (``name: old -> new``) to ``where / config_changes.jsonl`` and returns them."""
-    from sparsewalk.config.schema import RESUME_CHANGEABLE, resume_accepts
-
+    CheckpointError for any change that ``cfg.train.resume_changes`` does not allow, else returns the allowed
+    ones (``name: old -> new``) and, with ``log`` (one process of a distributed run), prints them and appends
+    them to ``where / config_changes.jsonl``."""
     names = cfg.train.resume_changes
     diffs = config_diff(saved, cfg, ignore=RESUME_FREE)
     refused = [d for d in diffs if not resume_accepts(d.split(":", 1)[0], names)]
@@ -134,7 +134,7 @@ def resume_check(saved: Config, cfg: Config, where: Path, iteration: int) -> lis
             f"cannot resume {where}: the requested config differs from the checkpoint's in " + "; ".join(refused)
             + " (train.max_iterations and train.device may always change on --resume; name others in"
             f" --train.resume-changes, which allows fields under {', '.join(RESUME_CHANGEABLE)})")
-    if diffs:
+    if diffs and log:
         line = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "iteration": iteration,
                 "changes": diffs}
         with open(Path(where) / "config_changes.jsonl", "a") as f:

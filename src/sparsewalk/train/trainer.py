@@ -118,13 +118,13 @@ class Trainer:
         self.run_dir = Path(cfg.train.run_dir)
         self.quiet = quiet
         set_threads(cfg.train.torch_threads)
+        self.rank, self.world_size = dist.world()
         payload = None
         if resume:
-            path, payload = load_resumable(self.run_dir)
-            # the run dir may have been moved or copied: --train.run-dir names where it is now
-            ckpt.resume_check(payload["config_obj"], cfg, self.run_dir, payload["iteration"])
+            _, payload = load_resumable(self.run_dir)
+            # the run dir may have been moved or copied: --train.run-dir names where it is now; rank 0 logs
+            ckpt.resume_check(payload["config_obj"], cfg, self.run_dir, payload["iteration"], log=self.rank == 0)
         self.cfg = cfg
-        self.rank, self.world_size = dist.world()
         # every rank steps its own envs (its own seed); rank 0 logs and writes checkpoints
         self.env = LocomotionEnv(cfg, seed=cfg.train.seed + 1000 * self.rank)
         self.device = self.env.device
