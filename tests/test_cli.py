@@ -118,9 +118,25 @@ def test_resume_with_named_setting_changes(tiny_run, tmp_path, capsys):
         main([*base, "--train.resume-changes", "ppo.actor_hidden"])
     err = capsys.readouterr().err
     assert "resume_changes='ppo.actor_hidden'" in err and "allowed" in err and "env.curriculum" in err
-    code, _, err = run([*base, *change, "--env.curriculum.variants", "2", "--train.resume-changes", "env.curriculum"],
-                       capsys)
+
+
+def test_resume_onto_more_tiles_per_level_restarts_the_episodes_and_keeps_the_curriculum(tmp_path, capsys):
+    from sparsewalk.train import checkpoint as ckpt
+
+    rd = tmp_path / "gaps"
+    base = ["train", "--quiet", "--train.run-dir", str(rd), *TINY, "--env.terrain", "gaps"]
+    assert main([*base, "--env.curriculum.variants", "1", "--train.max-iterations", "2"]) == 0
+    capsys.readouterr()
+    # the pool size is a saved-state dependency, so it needs naming like any other change
+    code, _, err = run([*base, "--resume", "--env.curriculum.variants", "3", "--train.max-iterations", "3"], capsys)
     assert code == 2 and "env.curriculum.variants" in err
+    code, out, err = run([*base, "--resume", "--env.curriculum.variants", "3", "--train.max-iterations", "3",
+                          "--train.resume-changes", "env.curriculum.variants"], capsys)
+    assert code == 0 and "iterations=3" in out
+    assert "env.curriculum.variants: 1 -> 3" in err and "every episode restarts on the new tiles" in err
+    after = ckpt.load(rd / "checkpoint.pt")
+    assert after["config"]["env"]["curriculum"]["variants"] == 3
+    assert int(after["ranks"][0]["env"]["pool_size"]) == 3 * 10  # (the curriculum's carry-over: test_terrain_env)
 
 
 def test_resume_falls_back_to_the_previous_checkpoint_when_the_last_is_truncated(tmp_path, capsys):

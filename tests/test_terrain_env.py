@@ -331,3 +331,39 @@ def test_heightmap_encoder_trains_loads_exports_and_is_refused_elsewhere(terrain
 
     with pytest.raises(ConfigError, match="map-encoder"):
         train_rsl_rl(cfg)
+
+
+def test_state_onto_a_pool_of_another_size_keeps_the_curriculum_and_restarts_the_episodes(terrain_cfg):
+    env = LocomotionEnv(terrain_cfg, seed=0)
+    env.reset()
+    for _ in range(3):
+        env.step(torch.zeros(env.num_envs, 12))
+    cur = env.curriculum
+    cur.level[:] = torch.tensor([0, 1, 2, 3, 4, 5, 6, 7])  # levels the fresh env below would not draw
+    cur.levels[:, cur.type_ids["stepping_stones_low"]] = cur.level
+    st = env.state_dict()
+    assert st["pool_size"] == len(env.pool) == 20
+    # the same pool: the episodes continue exactly
+    same = LocomotionEnv(terrain_cfg, seed=5)
+    assert same.load_state_dict(st) is True
+    torch.testing.assert_close(same.state.base_pos, env.state.base_pos)
+    same.close()
+    # four tiles per level instead of two: the curriculum carries over, the episodes restart on the new tiles
+    e = terrain_cfg.env
+    bigger = dataclasses.replace(terrain_cfg, env=dataclasses.replace(
+        e, curriculum=dataclasses.replace(e.curriculum, variants=4)))
+    new = LocomotionEnv(bigger, seed=5)
+    assert len(new.pool) == 40
+    assert new.load_state_dict(st) is False
+    torch.testing.assert_close(new.curriculum.level, cur.level)
+    torch.testing.assert_close(new.curriculum.levels, cur.levels)
+    new.reset()
+    assert torch.equal(new.pool.level[new.tile], cur.level)  # each env restarts at the level it had reached
+    assert torch.all(new.state.base_pos[:, 0] < new.pool.sparse_start[new.tile])  # on the start platform
+    # a state from before pool sizes were saved: the caller says the pool is new
+    old = {k: v for k, v in st.items() if k != "pool_size"}
+    again = LocomotionEnv(bigger, seed=5)
+    assert again.load_state_dict(old, new_pool=True) is False
+    torch.testing.assert_close(again.curriculum.level, cur.level)
+    for x in (env, new, again):
+        x.close()

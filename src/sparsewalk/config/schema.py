@@ -685,8 +685,10 @@ RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termi
                      "ppo.minibatches", "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl",
                      "ppo.max_grad_norm")
 """What ``--train.resume-changes`` may name: settings read afresh at every step or update."""
-RESUME_FIXED = ("env.curriculum.variants",)
-"""Under RESUME_CHANGEABLE but fixed: the terrain pool's size (the saved curriculum indexes its tiles)."""
+RESUME_FIXED: tuple[str, ...] = ()
+"""Under RESUME_CHANGEABLE but fixed (none today). ``env.curriculum.variants`` may change: the terrain pool is
+built anew with that many tiles per cell, every env's episode restarts on one of them, and the curriculum (each
+env's level on each type, the failure counts) carries over (``LocomotionEnv.load_state_dict``)."""
 
 
 def _under(name: str, prefix: str) -> bool:
@@ -756,7 +758,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in self.resume_changes:
             _check(resume_changeable(name), "TrainConfig.resume_changes", name,
-                   f"fields under {', '.join(RESUME_CHANGEABLE)} (not {', '.join(RESUME_FIXED)})")
+                   f"fields under {', '.join(RESUME_CHANGEABLE)}"
+                   + (f" (not {', '.join(RESUME_FIXED)})" if RESUME_FIXED else ""))
         _positive(self, "max_iterations", "save_interval", "teacher_mix_iterations")
         _non_negative(self, "torch_threads", "keep_policies")
         _check(self.keep_policies % self.save_interval == 0, "TrainConfig.keep_policies", self.keep_policies,

@@ -487,6 +487,7 @@ class LocomotionEnv:
             "episode_sums": {k: v.clone() for k, v in self.episode_sums.items()},
             "history": self.history.clone(),
             "tile": self.tile.clone(),
+            "pool_size": len(self.pool) if self.pool is not None else 0,
             "spawn_xy": self.spawn_xy.clone(),
             "on_track": self.on_track.clone(),
             "soft": {"soft": self.soft.clone(), "last_contact": self.last_contact.clone(),
@@ -497,13 +498,25 @@ class LocomotionEnv:
         }
 
     @on_device
-    def load_state_dict(self, st: dict) -> None:
+    def load_state_dict(self, st: dict, new_pool: bool = False) -> bool:
+        """Continue from :meth:`state_dict`; returns whether the episodes continue exactly.
+
+        With ``new_pool`` (the run saved ``st`` with another ``--env.curriculum.variants``; older states do not
+        record their pool's size), or when the saved pool's size differs from this env's, the saved tile
+        indices name other tiles: only the curriculum (every env's level on each type, the failure counts) and
+        the random stream carry over, and the caller must :meth:`reset` the env, which starts every episode
+        afresh on a tile of this pool at the env's saved level."""
         st = {k: v if k == "gen" else to_device(v, self.device) for k, v in st.items()}
         if st["actions"].shape[0] != self.num_envs:
             raise ValueError(
                 f"env state has {st['actions'].shape[0]} envs, this env has {self.num_envs}: "
                 "resume with the same --env.num-envs"
             )
+        if self.pool is not None and (new_pool or st.get("pool_size", len(self.pool)) != len(self.pool)):
+            self.curriculum.load_state_dict(st["curriculum"])
+            self.iteration = st["soft"]["iteration"] if "soft" in st else self.iteration
+            self.gen.set_state(st["gen"])
+            return False
         if self.pool is not None:
             self.tile = st["tile"].clone()
             self.spawn_xy = st["spawn_xy"].clone()
@@ -527,6 +540,7 @@ class LocomotionEnv:
         if self.depth is not None and st.get("depth") is not None:
             self.depth.load_state_dict(st["depth"])
         self.state = self._read_state()
+        return True
 
     def close(self) -> None:
         self.backend.close()

@@ -235,9 +235,19 @@ class Trainer:
             # exact resume: every rank continues its own envs
             mine = ranks[self.rank]
             self.gen.set_state(mine["gen"])
-            self.env.load_state_dict(mine["env"])
-            self.obs = to_device(mine["obs"], self.device)
-            self._load_extra_state(to_device(mine.get("learner", {}), self.device))
+            saved_variants = payload["config_obj"].env.curriculum.variants
+            new_pool = saved_variants != self.cfg.env.curriculum.variants
+            learner = to_device(mine.get("learner", {}), self.device)
+            if self.env.load_state_dict(mine["env"], new_pool=new_pool):
+                self.obs = to_device(mine["obs"], self.device)
+            else:  # a terrain pool of another size: the episodes restart there, the curriculum carries over
+                if self.rank == 0:
+                    print(f"the terrain pool changed ({saved_variants} -> {self.cfg.env.curriculum.variants} tiles "
+                          "per type and level): every episode restarts on the new tiles, at the level its env had "
+                          "reached; policy, optimiser, counters and curriculum continue", file=sys.stderr)
+                self.obs = self.env.reset()
+                learner.pop("hidden", None)  # the recurrent states of the episodes that ended
+            self._load_extra_state(learner)
         else:  # another number of ranks or device: the policy, optimiser and counters carry over, the envs restart
             if self.rank == 0:
                 print(f"resuming a {len(ranks)}-rank checkpoint of {saved_device} envs on {self.world_size} ranks "
@@ -414,8 +424,9 @@ class PaperTrainer(Trainer):
         return {"hidden": {k: v.clone() for k, v in self.hidden.items()}, "adasmpl": self.adasmpl.state_dict()}
 
     def _load_extra_state(self, st: dict) -> None:
-        if st:
+        if "hidden" in st:  # absent when the episodes restarted (a resume onto another terrain pool)
             self.hidden = {k: v.clone() for k, v in st["hidden"].items()}
+        if "adasmpl" in st:
             self.adasmpl.load_state_dict(st["adasmpl"])
 
     def _foot_target(self) -> torch.Tensor:
