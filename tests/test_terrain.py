@@ -426,6 +426,44 @@ def test_revisit_plays_easier_levels_without_moving_the_curriculum():
         CurriculumConfig(revisit=1.0)
 
 
+
+def test_peers_arrival_joins_the_frontier_of_the_type():
+    n = 2000
+    cfg = CurriculumConfig(progressive=False, class_weights=(1.0, 0.0, 0.0), arrival_level="peers")
+    cur = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(0))
+    t = cur.type_ids
+    sparse = [t[name] for name in ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams")]
+    cur.type[:] = torch.tensor(sparse)[torch.arange(n) % 4]
+    # every env has played each type at level 1, except the envs now on stepping beams, which reached 8 or 9
+    cur.levels[:] = 1
+    cur.level[:] = 1
+    on_beams = cur.type == t["stepping_beams"]
+    cur.level[on_beams] = 8 + torch.arange(int(on_beams.sum())) % 2
+    cur.levels[on_beams, t["stepping_beams"]] = cur.level[on_beams]
+    ids = torch.arange(0, n, 2)  # half the envs reset; the others stay where they are
+    before_type, before_level = cur.type.clone(), cur.level.clone()
+    played = cur.sample_tiles(ids) % 10  # _FakePool: tile index = 10 x type + level
+    moved = cur.type[ids] != before_type[ids]
+    to_beams = moved & (cur.type[ids] == t["stepping_beams"])
+    assert to_beams.sum() > 50
+    assert set(cur.level[ids[to_beams]].tolist()) == {8, 9}  # the beams' peers' levels, not their own 1
+    assert torch.equal(played, cur.level[ids])
+    assert torch.equal(cur.levels[ids[to_beams], t["stepping_beams"]], cur.level[ids[to_beams]])
+    stayed = ~moved
+    assert torch.equal(cur.level[ids[stayed]], before_level[ids[stayed]])  # no move, the env's own level
+    to_others = moved & (cur.type[ids] != t["stepping_beams"])
+    assert torch.all(cur.level[ids[to_others]] == 1)  # their peers are at 1, as they are
+    # 'own' (the default): an arrival continues at the level it had on that type
+    own = TerrainCurriculum(CurriculumConfig(progressive=False, class_weights=(1.0, 0.0, 0.0)), _FakePool(), n,
+                            "mixed", -1, torch.Generator().manual_seed(0))
+    own.type[:], own.level[:], own.levels[:] = before_type, before_level, 1
+    own.levels[on_beams, t["stepping_beams"]] = before_level[on_beams]
+    own.sample_tiles(ids)
+    moved = own.type[ids] != before_type[ids]
+    assert torch.all(own.level[ids[moved]] == 1)
+    with pytest.raises(ConfigError, match="arrival_level"):
+        CurriculumConfig(arrival_level="best")
+
 def test_fused_heightmap_kernel_matches_the_torch_path():
     from sparsewalk.sensors import heightmap as hm
 

@@ -292,6 +292,9 @@ class TerrainConfig:
                self.stepping_beam_spacing_y, "spacings >= 0")
 
 
+ARRIVAL_LEVELS = ("own", "peers")
+
+
 @dataclass(frozen=True, kw_only=True)
 class CurriculumConfig:
     """Terrain curricula: the level curriculum (Rudin et al. 2022) and the terrain progressive curriculum
@@ -329,6 +332,12 @@ class CurriculumConfig:
     drawn uniformly from 0 to one below it; such episodes do not move the level curriculum. 0 (the paper) plays
     every episode at the env's level. A training aid against forgetting the easy levels that the curriculum
     has left behind (docs/terrain.md)."""
+    arrival_level: str = "own"
+    """The level of an env that a reset sends to another tile type (mixed terrain). 'own': the level it had
+    reached on that type when it last played it. 'peers': the level of a random env already on that type, so
+    that an env joins the policy's frontier there. Our addition, a training aid: with the advanced types drawn
+    a few times per env in a run, 'own' levels stay near their initial draws, and a type the policy crosses to
+    level 7 was trained mostly at levels 2-5 (docs/terrain.md)."""
     soft_promote_miss: float = 0.1
     """Soft terrain: an env moves up a level only if at most this share of its touchdowns were over pits."""
     soft_demote_miss: float = 0.3
@@ -344,6 +353,8 @@ class CurriculumConfig:
                f"0-{NUM_LEVELS - 1}")
         _check(0 <= self.adaptive_types <= 1, "CurriculumConfig.adaptive_types", self.adaptive_types,
                "a share in [0, 1] (0: uniform over the advanced types)")
+        _check(self.arrival_level in ARRIVAL_LEVELS, "CurriculumConfig.arrival_level", self.arrival_level,
+               f"one of {ARRIVAL_LEVELS}")
         _check(0 <= self.revisit < 1, "CurriculumConfig.revisit", self.revisit,
                "a probability in [0, 1) (0: every episode at the env's level)")
         _check(0 <= self.p_max <= 1, "CurriculumConfig.p_max", self.p_max, "0 <= p_max <= 1")

@@ -135,8 +135,11 @@ class TerrainCurriculum:
     def sample_tiles(self, ids: torch.Tensor) -> torch.Tensor:
         """Draw types (and a random variant) for ``ids``; returns their pool indices."""
         self.levels[ids, self.type[ids]] = self.level[ids]
+        before = self.type[ids].clone()
         self.sample_types(ids)
         self.level[ids] = self.levels[ids, self.type[ids]]
+        if self.cfg.arrival_level == "peers" and self.mode == "mixed":
+            self._join_peers(ids, self.type[ids] != before)
         v = torch.randint(0, self.variants, (len(ids),), generator=self.gen)
         play = self.level[ids]
         if self.cfg.revisit > 0 and self.fixed_level < 0 and self.cfg.level_curriculum:
@@ -146,6 +149,21 @@ class TerrainCurriculum:
             play = torch.where(back, easier, play)
             self.revisit[ids] = back
         return self.table[self.type[ids], play, v]
+
+    def _join_peers(self, ids: torch.Tensor, moved: torch.Tensor) -> None:
+        """Envs ``ids[moved]`` arrive on another type: each takes the level of a random env that is on that type
+        and not arriving now (keeping its own when there is none)."""
+        arriving = torch.zeros_like(self.type, dtype=torch.bool)
+        arriving[ids] = True
+        new = ids[moved]
+        for t in self.type[new].unique().tolist():
+            peers = ((self.type == t) & ~arriving).nonzero().flatten()
+            if len(peers) == 0:
+                continue
+            mine = new[self.type[new] == t]
+            pick = peers[torch.randint(0, len(peers), (len(mine),), generator=self.gen)]
+            self.level[mine] = self.level[pick]
+            self.levels[mine, t] = self.level[pick]
 
     def level_stats(self) -> dict[str, float]:
         """Mean level of the envs on each sparse tile type (and overall), for the logs."""
