@@ -432,37 +432,64 @@ def test_peers_arrival_joins_the_frontier_of_the_type():
     cfg = CurriculumConfig(progressive=False, class_weights=(1.0, 0.0, 0.0), arrival_level="peers")
     cur = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(0))
     t = cur.type_ids
+    sb = t["stepping_beams"]
     sparse = [t[name] for name in ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams")]
     cur.type[:] = torch.tensor(sparse)[torch.arange(n) % 4]
-    # every env has played each type at level 1, except the envs now on stepping beams, which reached 8 or 9
-    cur.levels[:] = 1
+    cur.levels[:] = 1  # every env has played each type at level 1 ...
     cur.level[:] = 1
-    on_beams = cur.type == t["stepping_beams"]
-    cur.level[on_beams] = 8 + torch.arange(int(on_beams.sum())) % 2
-    cur.levels[on_beams, t["stepping_beams"]] = cur.level[on_beams]
-    ids = torch.arange(0, n, 2)  # half the envs reset; the others stay where they are
+    on_beams = (cur.type == sb).nonzero().flatten()
+    cur.level[on_beams] = 7 + torch.arange(len(on_beams)) % 2  # ... except those now on stepping beams: 7 or 8
+    ids = torch.arange(0, n, 3)  # a third of the envs reset; the others stay where they are
+    # before any episode has ended on a type, an arrival keeps its own level there
+    first = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(0))
+    first.type[:], first.level[:], first.levels[:] = cur.type, cur.level, cur.levels
+    first.sample_tiles(ids)
+    assert torch.all(first.level[ids][first.type[ids] != cur.type[ids]] == 1)
+    # the stepping-beam envs among ids cross (up a level: 8 or 9) and the others fall (down to 0)
+    ended = ids
+    crossed = cur.type[ended] == sb
+    cur.update_levels(ended, torch.where(crossed, 5.0, 0.5), torch.full((len(ended),), 8.0),
+                      torch.full((len(ended),), 6.0))
+    assert set(cur.recent[sb][cur.recent[sb] >= 0].tolist()) == {8, 9}
+    assert set(cur.recent[t["balance_beams"]][cur.recent[t["balance_beams"]] >= 0].tolist()) == {0}
     before_type, before_level = cur.type.clone(), cur.level.clone()
     played = cur.sample_tiles(ids) % 10  # _FakePool: tile index = 10 x type + level
     moved = cur.type[ids] != before_type[ids]
-    to_beams = moved & (cur.type[ids] == t["stepping_beams"])
+    to_beams = moved & (cur.type[ids] == sb)
     assert to_beams.sum() > 50
-    assert set(cur.level[ids[to_beams]].tolist()) == {8, 9}  # the beams' peers' levels, not their own 1
+    assert set(cur.level[ids[to_beams]].tolist()) == {8, 9}  # where the latest beam episodes left their envs
     assert torch.equal(played, cur.level[ids])
-    assert torch.equal(cur.levels[ids[to_beams], t["stepping_beams"]], cur.level[ids[to_beams]])
-    stayed = ~moved
-    assert torch.equal(cur.level[ids[stayed]], before_level[ids[stayed]])  # no move, the env's own level
-    to_others = moved & (cur.type[ids] != t["stepping_beams"])
-    assert torch.all(cur.level[ids[to_others]] == 1)  # their peers are at 1, as they are
-    # 'own' (the default): an arrival continues at the level it had on that type
+    assert torch.equal(cur.levels[ids[to_beams], sb], cur.level[ids[to_beams]])
+    assert torch.equal(cur.level[ids[~moved]], before_level[ids[~moved]])  # no move: the env's own level
+    to_others = moved & (cur.type[ids] != sb)
+    assert torch.all(cur.level[ids[to_others]] == 0)  # the latest episodes there fell
+    # the rings travel with the state; a checkpoint from before them starts them empty
+    other = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(1))
+    other.load_state_dict(cur.state_dict())
+    assert torch.equal(other.recent, cur.recent) and torch.equal(other.recent_next, cur.recent_next)
+    st = cur.state_dict()
+    del st["recent"], st["recent_next"]
+    fresh = TerrainCurriculum(cfg, _FakePool(), n, "mixed", -1, torch.Generator().manual_seed(1))
+    fresh.load_state_dict(st)
+    assert torch.all(fresh.recent == -1)
+    # a ring keeps the latest RECENT_LEVELS levels
+    from sparsewalk.terrain.curriculum import RECENT_LEVELS
+
+    cur._remember(torch.full((RECENT_LEVELS + 5,), sb), torch.arange(RECENT_LEVELS + 5) % 10)
+    assert sorted(cur.recent[sb].tolist()) == sorted((torch.arange(5, RECENT_LEVELS + 5) % 10).tolist())
+    # 'own' (the default): an arrival continues at the level it had on that type, and no ring is kept
     own = TerrainCurriculum(CurriculumConfig(progressive=False, class_weights=(1.0, 0.0, 0.0)), _FakePool(), n,
                             "mixed", -1, torch.Generator().manual_seed(0))
     own.type[:], own.level[:], own.levels[:] = before_type, before_level, 1
-    own.levels[on_beams, t["stepping_beams"]] = before_level[on_beams]
+    own.levels[:, sb] = 9  # the level every env reached on stepping beams when it last played them
+    own.update_levels(ids, torch.full((len(ids),), 0.5), torch.full((len(ids),), 8.0), torch.full((len(ids),), 6.0))
+    assert torch.all(own.recent == -1)
     own.sample_tiles(ids)
-    moved = own.type[ids] != before_type[ids]
-    assert torch.all(own.level[ids[moved]] == 1)
+    arrivals = ids[own.type[ids] != before_type[ids]]
+    assert torch.equal(own.level[arrivals], torch.where(own.type[arrivals] == sb, 9, 1))
     with pytest.raises(ConfigError, match="arrival_level"):
         CurriculumConfig(arrival_level="best")
+
 
 def test_fused_heightmap_kernel_matches_the_torch_path():
     from sparsewalk.sensors import heightmap as hm

@@ -334,8 +334,9 @@ class CurriculumConfig:
     has left behind (docs/terrain.md)."""
     arrival_level: str = "own"
     """The level of an env that a reset sends to another tile type (mixed terrain). 'own': the level it had
-    reached on that type when it last played it. 'peers': the level of a random env already on that type, so
-    that an env joins the policy's frontier there. Our addition, a training aid: with the advanced types drawn
+    reached on that type when it last played it. 'peers': the level that one of the latest 64 episodes on that
+    type, drawn at random, left its env at (after its promotion or demotion), so that an env joins the policy's
+    frontier there. Our addition, a training aid: with the advanced types drawn
     a few times per env in a run, 'own' levels stay near their initial draws, and a type the policy crosses to
     level 7 was trained mostly at levels 2-5 (docs/terrain.md)."""
     soft_promote_miss: float = 0.1

@@ -12,6 +12,8 @@ ADVANCED_TYPES = ("stepping_stones_high", "balance_beams", "stepping_beams")
 """Where the progressive curriculum sends sparse-class envs with probability p_prog."""
 FAIL_DECAY = 0.995
 """Per-update decay of the advanced types' failure counts (``adaptive_types``): a memory of ~200 env steps."""
+RECENT_LEVELS = 64
+"""``arrival_level='peers'``: how many of the latest ended episodes per tile type an arrival draws its level from."""
 
 
 def p_prog(iteration: float, cfg: CurriculumConfig) -> float:
@@ -67,6 +69,10 @@ class TerrainCurriculum:
         (one of each to start: the first draws are uniform)."""
         self.revisit = torch.zeros(n, dtype=torch.bool)
         """Envs whose episode plays an easier level than ``level`` (``cfg.revisit``): it does not move the level."""
+        self.recent = torch.full((len(pool.types), RECENT_LEVELS), -1, dtype=torch.long)
+        """(types, K): the levels that the latest K episodes on each type that moved the curriculum left their env
+        at (after its promotion or demotion), a ring; -1 where empty. ``arrival_level='peers'`` draws from it."""
+        self.recent_next = torch.zeros(len(pool.types), dtype=torch.long)
 
     def set_iteration(self, iteration: int) -> None:
         self.iteration = iteration
@@ -99,6 +105,17 @@ class TerrainCurriculum:
         top = lv >= NUM_LEVELS
         lv = torch.where(top, torch.randint(0, NUM_LEVELS, lv.shape, generator=self.gen), lv)
         self.level[ids] = lv.clamp(0, NUM_LEVELS - 1)
+        if self.cfg.arrival_level == "peers":
+            self._remember(self.type[ids], self.level[ids])
+
+    def _remember(self, types: torch.Tensor, levels: torch.Tensor) -> None:
+        """Push the levels that ended episodes left their envs at into each type's ring of recent levels."""
+        K = self.recent.shape[1]
+        for t in types.unique().tolist():
+            v = levels[types == t][-K:]
+            slots = (self.recent_next[t] + torch.arange(len(v))) % K
+            self.recent[t, slots] = v
+            self.recent_next[t] = (self.recent_next[t] + len(v)) % K
 
     def sample_types(self, ids: torch.Tensor) -> None:
         t = self.type_ids
@@ -151,19 +168,18 @@ class TerrainCurriculum:
         return self.table[self.type[ids], play, v]
 
     def _join_peers(self, ids: torch.Tensor, moved: torch.Tensor) -> None:
-        """Envs ``ids[moved]`` arrive on another type: each takes the level of a random env that is on that type
-        and not arriving now (keeping its own when there is none)."""
-        arriving = torch.zeros_like(self.type, dtype=torch.bool)
-        arriving[ids] = True
+        """Envs ``ids[moved]`` arrive on another type: each takes the level that one of the latest episodes on
+        that type (drawn at random) left its env at, after its promotion or demotion; an env keeps its own level
+        while its type has no such episode yet."""
         new = ids[moved]
         for t in self.type[new].unique().tolist():
-            peers = ((self.type == t) & ~arriving).nonzero().flatten()
-            if len(peers) == 0:
+            seen = self.recent[t][self.recent[t] >= 0]
+            if len(seen) == 0:
                 continue
             mine = new[self.type[new] == t]
-            pick = peers[torch.randint(0, len(peers), (len(mine),), generator=self.gen)]
-            self.level[mine] = self.level[pick]
-            self.levels[mine, t] = self.level[pick]
+            pick = seen[torch.randint(0, len(seen), (len(mine),), generator=self.gen)]
+            self.level[mine] = pick
+            self.levels[mine, t] = pick
 
     def level_stats(self) -> dict[str, float]:
         """Mean level of the envs on each sparse tile type (and overall), for the logs."""
@@ -182,7 +198,7 @@ class TerrainCurriculum:
     def state_dict(self) -> dict:
         return {"type": self.type.clone(), "level": self.level.clone(), "levels": self.levels.clone(),
                 "iteration": self.iteration, "fails": self.fails.clone(), "ended": self.ended.clone(),
-                "revisit": self.revisit.clone()}
+                "revisit": self.revisit.clone(), "recent": self.recent.clone(), "recent_next": self.recent_next.clone()}
 
     def load_state_dict(self, st: dict) -> None:
         self.type, self.level, self.iteration = st["type"].clone(), st["level"].clone(), st["iteration"]
@@ -191,3 +207,5 @@ class TerrainCurriculum:
         if "fails" in st:  # older checkpoints: the counts start afresh (uniform)
             self.fails, self.ended = st["fails"].clone(), st["ended"].clone()
         self.revisit = st["revisit"].clone() if "revisit" in st else torch.zeros_like(self.level, dtype=torch.bool)
+        if "recent" in st:  # older checkpoints: the rings start empty (arrivals keep their own level until filled)
+            self.recent, self.recent_next = st["recent"].clone(), st["recent_next"].clone()
