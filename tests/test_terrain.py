@@ -427,6 +427,56 @@ def test_revisit_plays_easier_levels_without_moving_the_curriculum():
 
 
 
+
+def test_revisit_focus_sends_revisits_to_the_cells_that_fail():
+    from sparsewalk.terrain.curriculum import CELL_DECAY
+
+    n = 4000
+    cfg = CurriculumConfig(revisit=0.5, revisit_focus=1.0)
+    cur = TerrainCurriculum(cfg, _FakePool(), n, "stepping_stones_low", -1, torch.Generator().manual_seed(0))
+    t = cur.type_ids["stepping_stones_low"]
+    cur.level[:] = 9
+    ids = torch.arange(n)
+    # no revisit has ended yet: the draws are uniform
+    played = cur.sample_tiles(ids) % 10
+    back = cur.revisit.clone()
+    assert set(played[back].tolist()) == set(range(9))
+    # the revisits of level 2 fall (0.5 m of 8 commanded); those of the other levels cross (5 m of a 6 m track)
+    fell = played == 2
+    cur.update_levels(ids, torch.where(fell, 0.5, 5.0), torch.full((n,), 8.0), torch.full((n,), 6.0))
+    rates = cur.cell_failure_rates()[t]
+    assert rates[2] > 0.99 and torch.all(rates[[0, 1, 3, 4, 5, 6, 7, 8]] < 0.01)
+    assert torch.equal(cur.level[back], torch.full((int(back.sum()),), 9))  # revisits moved no level
+    assert abs(cur.cell_ended[t].sum() - (int(back.sum()) + 10 * CELL_DECAY)) < 1e-6  # each counted once
+    # with F = 1, the revisits go by the failure rates: nearly all to level 2 (the others keep a trace of the
+    # prior); with F = 0.5, half of them do, the rest spread uniformly
+    focused = float(rates[2] / rates[:9].sum())
+    assert focused > 0.95
+    cur.level[:] = 9
+    played = cur.sample_tiles(ids) % 10
+    assert cur.revisit.sum() > 1000 and abs((played[cur.revisit] == 2).float().mean() - focused) < 0.02
+    half = TerrainCurriculum(CurriculumConfig(revisit=0.5, revisit_focus=0.5), _FakePool(), n, "stepping_stones_low",
+                             -1, torch.Generator().manual_seed(0))
+    half.load_state_dict(cur.state_dict())
+    half.level[:] = 9
+    played = half.sample_tiles(ids) % 10
+    share = (played[half.revisit] == 2).float().mean()
+    assert abs(share - (0.5 / 9 + 0.5 * focused)) < 0.04
+    # a level below the env's own only, and the counts survive a resume; older checkpoints start them afresh
+    half.level[:] = 2
+    played = half.sample_tiles(ids) % 10
+    assert torch.all(played[half.revisit] < 2)
+    other = TerrainCurriculum(cfg, _FakePool(), n, "stepping_stones_low", -1, torch.Generator().manual_seed(1))
+    other.load_state_dict(cur.state_dict())
+    assert torch.equal(other.cell_fails, cur.cell_fails) and torch.equal(other.played, cur.played)
+    st = cur.state_dict()
+    for k in ("played", "cell_fails", "cell_ended"):
+        del st[k]
+    other.load_state_dict(st)
+    assert torch.all(other.cell_fails == 1) and torch.equal(other.played, other.level)
+    with pytest.raises(ConfigError, match="revisit_focus"):
+        CurriculumConfig(revisit_focus=1.5)
+
 def test_peers_arrival_joins_the_frontier_of_the_type():
     n = 2000
     cfg = CurriculumConfig(progressive=False, class_weights=(1.0, 0.0, 0.0), arrival_level="peers")

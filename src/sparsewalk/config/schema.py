@@ -332,6 +332,12 @@ class CurriculumConfig:
     drawn uniformly from 0 to one below it; such episodes do not move the level curriculum. 0 (the paper) plays
     every episode at the env's level. A training aid against forgetting the easy levels that the curriculum
     has left behind (docs/terrain.md)."""
+    revisit_focus: float = 0.0
+    """Share of the revisits' level draws weighted by how often each easier (type, level) cell's recent revisits
+    failed: level l below the env's level L is drawn with probability (1 - F) / L + F x f_l / sum(f), f the
+    cells' failure rates (decayed counts, a memory of about 1,000 env steps). 0 draws uniformly. Our addition: a
+    training aid that sends the revisits where the policy has forgotten or never learned a level, instead of
+    spreading them over levels it crosses (docs/terrain.md)."""
     arrival_level: str = "own"
     """The level of an env that a reset sends to another tile type (mixed terrain). 'own': the level it had
     reached on that type when it last played it. 'peers': the level that one of the latest 64 episodes on that
@@ -354,6 +360,8 @@ class CurriculumConfig:
                f"0-{NUM_LEVELS - 1}")
         _check(0 <= self.adaptive_types <= 1, "CurriculumConfig.adaptive_types", self.adaptive_types,
                "a share in [0, 1] (0: uniform over the advanced types)")
+        _check(0 <= self.revisit_focus <= 1, "CurriculumConfig.revisit_focus", self.revisit_focus,
+               "a share in [0, 1] (0: revisited levels drawn uniformly)")
         _check(self.arrival_level in ARRIVAL_LEVELS, "CurriculumConfig.arrival_level", self.arrival_level,
                f"one of {ARRIVAL_LEVELS}")
         _check(0 <= self.revisit < 1, "CurriculumConfig.revisit", self.revisit,

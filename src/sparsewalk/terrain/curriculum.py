@@ -12,6 +12,8 @@ ADVANCED_TYPES = ("stepping_stones_high", "balance_beams", "stepping_beams")
 """Where the progressive curriculum sends sparse-class envs with probability p_prog."""
 FAIL_DECAY = 0.995
 """Per-update decay of the advanced types' failure counts (``adaptive_types``): a memory of ~200 env steps."""
+CELL_DECAY = 0.999
+"""Per-update decay of the revisited cells' failure counts (``revisit_focus``): a memory of ~1,000 env steps."""
 RECENT_LEVELS = 64
 """``arrival_level='peers'``: how many of the latest ended episodes per tile type an arrival draws its level from."""
 
@@ -69,6 +71,13 @@ class TerrainCurriculum:
         (one of each to start: the first draws are uniform)."""
         self.revisit = torch.zeros(n, dtype=torch.bool)
         """Envs whose episode plays an easier level than ``level`` (``cfg.revisit``): it does not move the level."""
+        self.played = self.level.clone()
+        """The level each env's episode plays: ``level``, or an easier one for a revisit."""
+        self.cell_fails = torch.ones(len(pool.types), NUM_LEVELS, dtype=torch.float64)
+        self.cell_ended = torch.ones(len(pool.types), NUM_LEVELS, dtype=torch.float64)
+        """Decayed counts of the revisits of each (type, level) that failed (fell short of half the commanded
+        distance and of half the track), and of all of them (one of each to start: the first draws are uniform);
+        ``revisit_focus`` draws by their ratio."""
         self.recent = torch.full((len(pool.types), RECENT_LEVELS), -1, dtype=torch.long)
         """(types, K): the levels that the latest K episodes on each type that moved the curriculum left their env
         at (after its promotion or demotion), a ring; -1 where empty. ``arrival_level='peers'`` draws from it."""
@@ -85,11 +94,6 @@ class TerrainCurriculum:
         move up, and moves down when large, since nothing falls there."""
         if self.fixed_level >= 0 or not self.cfg.level_curriculum:
             return
-        keep = ~self.revisit[ids]  # an episode on an easier level says nothing about the env's own level
-        ids, distance, commanded, track_length = ids[keep], distance[keep], commanded[keep], track_length[keep]
-        miss = miss[keep] if miss is not None else None
-        if len(ids) == 0:
-            return
         up = distance > track_length / 2
         down = distance < commanded * 0.5
         if miss is not None:
@@ -97,6 +101,17 @@ class TerrainCurriculum:
             up &= ~soft | (miss <= self.cfg.soft_promote_miss)
             down |= soft & (miss > self.cfg.soft_demote_miss)
         down &= ~up
+        back = self.revisit[ids]
+        if self.cfg.revisit_focus > 0:  # how each revisited cell went
+            cell = self.type[ids[back]] * NUM_LEVELS + self.played[ids[back]]
+            self.cell_fails *= CELL_DECAY
+            self.cell_ended *= CELL_DECAY
+            self.cell_fails.view(-1).index_add_(0, cell, down[back].double())
+            self.cell_ended.view(-1).index_add_(0, cell, torch.ones(len(cell), dtype=torch.float64))
+        keep = ~back  # an episode on an easier level says nothing about the env's own level
+        ids, up, down = ids[keep], up[keep], down[keep]
+        if len(ids) == 0:
+            return
         if self.adv_ids is not None:
             on = self.type[ids][:, None] == self.adv_ids[None]  # (k, 3)
             self.fails = FAIL_DECAY * self.fails + (on & down[:, None]).sum(0)
@@ -163,9 +178,26 @@ class TerrainCurriculum:
             # drawn only when on: the random stream of other runs is unchanged
             easier = (torch.rand(len(ids), generator=self.gen) * play).long()  # uniform in 0..level-1
             back = (torch.rand(len(ids), generator=self.gen) < self.cfg.revisit) & (play > 0)
+            if self.cfg.revisit_focus > 0 and back.any():
+                easier[back] = self._focused_levels(self.type[ids[back]], play[back])
             play = torch.where(back, easier, play)
             self.revisit[ids] = back
+        self.played[ids] = play
         return self.table[self.type[ids], play, v]
+
+    def cell_failure_rates(self) -> torch.Tensor:
+        """(types, levels): the share of each cell's recent revisits that failed (``revisit_focus``)."""
+        return self.cell_fails / self.cell_ended.clamp(min=1e-9)
+
+    def _focused_levels(self, types: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
+        """A level below each of ``levels`` on its type: (1 - F) uniform, F by the cells' failure rates."""
+        below = torch.arange(NUM_LEVELS)[None, :] < levels[:, None]  # (k, levels)
+        uniform = below.double() / levels[:, None].double()
+        f = self.cell_failure_rates()[types] * below
+        total = f.sum(-1, keepdim=True)
+        share = torch.where(total > 0, f / total.clamp(min=1e-12), uniform)
+        a = self.cfg.revisit_focus
+        return torch.multinomial((1 - a) * uniform + a * share, 1, generator=self.gen).squeeze(-1)
 
     def _join_peers(self, ids: torch.Tensor, moved: torch.Tensor) -> None:
         """Envs ``ids[moved]`` arrive on another type: each takes the level that one of the latest episodes on
@@ -198,7 +230,8 @@ class TerrainCurriculum:
     def state_dict(self) -> dict:
         return {"type": self.type.clone(), "level": self.level.clone(), "levels": self.levels.clone(),
                 "iteration": self.iteration, "fails": self.fails.clone(), "ended": self.ended.clone(),
-                "revisit": self.revisit.clone(), "recent": self.recent.clone(), "recent_next": self.recent_next.clone()}
+                "revisit": self.revisit.clone(), "recent": self.recent.clone(), "recent_next": self.recent_next.clone(),
+                "played": self.played.clone(), "cell_fails": self.cell_fails.clone(), "cell_ended": self.cell_ended.clone()}
 
     def load_state_dict(self, st: dict) -> None:
         self.type, self.level, self.iteration = st["type"].clone(), st["level"].clone(), st["iteration"]
@@ -207,5 +240,15 @@ class TerrainCurriculum:
         if "fails" in st:  # older checkpoints: the counts start afresh (uniform)
             self.fails, self.ended = st["fails"].clone(), st["ended"].clone()
         self.revisit = st["revisit"].clone() if "revisit" in st else torch.zeros_like(self.level, dtype=torch.bool)
-        if "recent" in st:  # older checkpoints: the rings start empty (arrivals keep their own level until filled)
+        if "recent" in st:
             self.recent, self.recent_next = st["recent"].clone(), st["recent_next"].clone()
+        else:  # older checkpoints: the rings start empty (arrivals keep their own level until they fill)
+            self.recent.fill_(-1)
+            self.recent_next.zero_()
+        if "played" in st:
+            self.played = st["played"].clone()
+            self.cell_fails, self.cell_ended = st["cell_fails"].clone(), st["cell_ended"].clone()
+        else:  # older checkpoints: the episodes under way play the env's level; the cells' counts start afresh
+            self.played = self.level.clone()
+            self.cell_fails.fill_(1.0)
+            self.cell_ended.fill_(1.0)
