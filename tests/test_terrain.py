@@ -447,6 +447,9 @@ def test_revisit_focus_sends_revisits_to_the_cells_that_fail():
     rates = cur.cell_failure_rates()[t]
     assert rates[2] > 0.99 and torch.all(rates[[0, 1, 3, 4, 5, 6, 7, 8]] < 0.01)
     assert torch.equal(cur.level[back], torch.full((int(back.sum()),), 9))  # revisits moved no level
+    stats = cur.level_stats()
+    assert stats["terrain/revisit_worst_level_stepping_stones_low"] == 2.0
+    assert stats["terrain/revisit_worst_fail_stepping_stones_low"] > 0.99
     assert abs(cur.cell_ended[t].sum() - (int(back.sum()) + 10 * CELL_DECAY)) < 1e-6  # each counted once
     # with F = 1, the revisits go by the failure rates: nearly all to level 2 (the others keep a trace of the
     # prior); with F = 0.5, half of them do, the rest spread uniformly

@@ -220,6 +220,13 @@ class TerrainCurriculum:
             m = self.type == t
             if m.any() and name != "flat":
                 out[f"terrain/level_{name}"] = self.level[m].float().mean().item()
+        if self.cfg.revisit_focus > 0:  # the easier cell each type's revisits fail most on, and how often
+            rates = self.cell_failure_rates()
+            for name, t in self.type_ids.items():
+                if name != "flat":
+                    worst = int(rates[t].argmax())
+                    out[f"terrain/revisit_worst_level_{name}"] = float(worst)
+                    out[f"terrain/revisit_worst_fail_{name}"] = float(rates[t, worst])
         if self.adv_ids is not None and self.cfg.progressive:
             for name, f, w in zip(ADVANCED_TYPES, self.failure_rates().tolist(), self.advanced_weights().tolist()):
                 out[f"terrain/fail_{name}"] = f
