@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The campaign teacher (issue 24, checkpoints/README.md) in one command, for every session:
+#   - RUN_DIR has a checkpoint: resume it exactly (with the warm start it was begun from, which --resume
+#     requires unchanged);
+#   - it has none: warm-start RUN_DIR from the committed slim policy (checkpoints/campaign/teacher/policy.pt).
+# Extra arguments go to `sparsewalk train` (e.g. --train.resume-changes NAME after changing a flag below).
+# Run it in the background: nohup scripts/campaign_teacher.sh > ~/campaign/teacher.log 2>&1 &
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher16}
+# The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
+RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35
+        --env.curriculum.revisit-focus 0.75 --env.curriculum.variants 16
+        --env.curriculum.class-weights 0.7 0.15 0.15 --env.curriculum.arrival-level peers
+        --train.save-interval 25)
+if [ -f "$RUN_DIR/checkpoint.pt" ]; then
+  init=$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["train"]["init_from"])' "$RUN_DIR/config.json")
+  exec sparsewalk train "${RECIPE[@]}" --train.run-dir "$RUN_DIR" --resume --train.init-from "$init" "$@"
+fi
+exec sparsewalk train "${RECIPE[@]}" --train.run-dir "$RUN_DIR" \
+  --train.init-from checkpoints/campaign/teacher/policy.pt "$@"
