@@ -485,3 +485,31 @@ def test_average_command_takes_the_mean_of_the_weights(tiny_paper, tmp_path, cap
     assert "'no_refine'" in err and "'proposed'" in err
     assert main(["average", "--checkpoints", a, "--out", str(tmp_path / "y.pt")]) == 2
     assert "at least 2" in capsys.readouterr().err
+
+
+def test_resume_onto_another_tile_pool_restarts_the_recurrent_states_and_keeps_adasmpl(tiny_paper):
+    from sparsewalk.train.trainer import make_trainer
+
+    a = make_trainer(tiny_paper, quiet=True)
+    a.train_iteration()
+    a.save()
+    saved_ada = {k: v.clone() if torch.is_tensor(v) else v for k, v in a.adasmpl.state_dict().items()}
+    assert any(float(h.abs().sum()) > 0 for h in a.hidden.values())  # the episodes under way have a memory
+    a.env.close()
+    e = tiny_paper.env
+    more = dataclasses.replace(tiny_paper, env=dataclasses.replace(
+        e, curriculum=dataclasses.replace(e.curriculum, variants=2)), train=dataclasses.replace(
+        tiny_paper.train, resume_changes=("env.curriculum.variants",), max_iterations=3))
+    b = make_trainer(more, resume=True, quiet=True)
+    assert len(b.env.pool) == 2 * 10 and b.iteration == 1
+    fresh = b.policy.initial_state(b.env.num_envs)
+    for k, h in b.hidden.items():  # the new episodes start with fresh recurrent states ...
+        torch.testing.assert_close(h, fresh[k])
+    for k, v in b.adasmpl.state_dict().items():  # ... and AdaSmpl's reward statistics carry over
+        if torch.is_tensor(v):
+            torch.testing.assert_close(v, saved_ada[k])
+        else:
+            assert v == saved_ada[k]
+    stats = b.train_iteration()
+    assert math.isfinite(stats["loss/refined_l1"])
+    b.env.close()
