@@ -704,11 +704,10 @@ class ModelConfig:
 RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "ppo.epochs",
                      "ppo.minibatches", "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl",
                      "ppo.max_grad_norm")
-"""What ``--train.resume-changes`` may name: settings read afresh at every step or update."""
-RESUME_FIXED: tuple[str, ...] = ()
-"""Under RESUME_CHANGEABLE but fixed (none today). ``env.curriculum.variants`` may change: the terrain pool is
-built anew with that many tiles per cell, every env's episode restarts on one of them, and the curriculum (each
-env's level on each type, the failure counts) carries over (``LocomotionEnv.load_state_dict``)."""
+"""What ``--train.resume-changes`` may name: settings read afresh at every step or update. A new
+``env.curriculum.variants`` builds the terrain pool anew with that many tiles per cell: every env's episode
+restarts on one of them, and the curriculum (each env's level on each type, the failure counts) carries over
+(``LocomotionEnv.load_state_dict``)."""
 
 
 def _under(name: str, prefix: str) -> bool:
@@ -717,12 +716,12 @@ def _under(name: str, prefix: str) -> bool:
 
 def resume_changeable(name: str) -> bool:
     """Whether ``--train.resume-changes`` may name ``name`` (a dotted config field or a section of them)."""
-    return any(_under(name, p) for p in RESUME_CHANGEABLE) and not any(_under(name, f) for f in RESUME_FIXED)
+    return any(_under(name, p) for p in RESUME_CHANGEABLE)
 
 
 def resume_accepts(field: str, names: tuple[str, ...]) -> bool:
     """Whether a change of the leaf ``field`` on ``--resume`` is allowed by ``--train.resume-changes names``
-    (a named section covers its fields, but never the RESUME_FIXED ones)."""
+    (a named section covers its fields)."""
     return resume_changeable(field) and any(_under(field, n) for n in names)
 
 
@@ -778,8 +777,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in self.resume_changes:
             _check(resume_changeable(name), "TrainConfig.resume_changes", name,
-                   f"fields under {', '.join(RESUME_CHANGEABLE)}"
-                   + (f" (not {', '.join(RESUME_FIXED)})" if RESUME_FIXED else ""))
+                   f"fields under {', '.join(RESUME_CHANGEABLE)}")
         _positive(self, "max_iterations", "save_interval", "teacher_mix_iterations")
         _non_negative(self, "torch_threads", "keep_policies")
         _check(self.keep_policies % self.save_interval == 0, "TrainConfig.keep_policies", self.keep_policies,
