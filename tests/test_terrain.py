@@ -480,6 +480,61 @@ def test_revisit_focus_sends_revisits_to_the_cells_that_fail():
     with pytest.raises(ConfigError, match="revisit_focus"):
         CurriculumConfig(revisit_focus=1.5)
 
+def test_tile_focus_sends_episodes_to_the_tiles_that_fail():
+    from sparsewalk.terrain.curriculum import TILE_DECAY
+
+    class Pool4:  # four variants per cell: tile index = 4 x (10 x type + level) + variant
+        types = TERRAIN_TYPES
+        cell = {t: {lv: [(i * 10 + lv) * 4 + v for v in range(4)] for lv in range(10)} for i, t in enumerate(TERRAIN_TYPES)}
+
+    n = 4000
+    cfg = CurriculumConfig(tile_focus=1.0)
+    cur = TerrainCurriculum(cfg, Pool4(), n, "stepping_stones_low", -1, torch.Generator().manual_seed(0))
+    cur.level[:] = 3
+    ids = torch.arange(n)
+    tiles = cur.sample_tiles(ids)
+    assert torch.all(tiles // 4 == 3) and set((tiles % 4).tolist()) == {0, 1, 2, 3}  # no episode yet: uniform
+    assert abs((tiles % 4 == 1).float().mean() - 0.25) < 0.03
+    # the episodes on variant 1 fall (0.5 m of 8 commanded); those on the others cross (5 m of a 6 m track)
+    fell = tiles % 4 == 1
+    cur.update_levels(ids, torch.where(fell, 0.5, 5.0), torch.full((n,), 8.0), torch.full((n,), 6.0))
+    rates = cur.tile_failure_rates()
+    assert rates[13] > 0.99 and max(rates[12], rates[14], rates[15]) < 0.01
+    assert rates[0] == 0.5  # an unseen tile keeps its prior: one failure in two
+    assert abs(cur.tile_ended[12:16].sum() - (n + 8 * TILE_DECAY)) < 1e-6  # every episode counted once
+    stats = cur.level_stats()
+    assert stats["terrain/tiles_failing_stepping_stones_low"] == pytest.approx(1 / 40)  # rate > 0.5
+    # with F = 1 nearly every episode of the cell plays variant 1; with F = 0.5, half of them do
+    cur.level[:] = 3
+    tiles = cur.sample_tiles(ids)
+    focused = float(rates[13] / rates[12:16].sum())
+    assert abs((tiles % 4 == 1).float().mean() - focused) < 0.02 and focused > 0.97
+    half = TerrainCurriculum(CurriculumConfig(tile_focus=0.5), Pool4(), n, "stepping_stones_low", -1,
+                             torch.Generator().manual_seed(0))
+    half.load_state_dict(cur.state_dict())
+    assert torch.equal(half.tile_fails, cur.tile_fails) and torch.equal(half.tile, cur.tile)
+    half.level[:] = 3
+    tiles = half.sample_tiles(ids)
+    assert abs((tiles % 4 == 1).float().mean() - (0.5 / 4 + 0.5 * focused)) < 0.03
+    # a pool of another size, or a checkpoint from before the option: the counts start afresh
+    st = cur.state_dict()
+    st["tile_fails"] = st["tile_fails"][:10]
+    half.load_state_dict(st)
+    assert torch.all(half.tile_fails == 1) and torch.all(half.tile == -1)
+    for k in ("tile", "tile_fails", "tile_ended"):
+        del st[k]
+    half.load_state_dict(st)
+    assert torch.all(half.tile_ended == 2)
+    # off (the default): the same random stream as before the option
+    a = TerrainCurriculum(CurriculumConfig(), Pool4(), n, "stepping_stones_low", -1, torch.Generator().manual_seed(0))
+    g = torch.Generator().manual_seed(0)
+    torch.randint(0, CurriculumConfig().max_init_level + 1, (n,), generator=g)  # the initial levels' draw
+    a.level[:] = 3
+    assert torch.equal(a.sample_tiles(ids) % 4, torch.randint(0, 4, (n,), generator=g))
+    with pytest.raises(ConfigError, match="tile_focus"):
+        CurriculumConfig(tile_focus=-0.1)
+
+
 def test_peers_arrival_joins_the_frontier_of_the_type():
     n = 2000
     cfg = CurriculumConfig(progressive=False, class_weights=(1.0, 0.0, 0.0), arrival_level="peers")

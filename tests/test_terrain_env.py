@@ -334,6 +334,9 @@ def test_heightmap_encoder_trains_loads_exports_and_is_refused_elsewhere(terrain
 
 
 def test_state_onto_a_pool_of_another_size_keeps_the_curriculum_and_restarts_the_episodes(terrain_cfg):
+    e = terrain_cfg.env  # with per-tile failure counts, whose size is the pool's
+    terrain_cfg = dataclasses.replace(terrain_cfg, env=dataclasses.replace(
+        e, curriculum=dataclasses.replace(e.curriculum, tile_focus=0.5)))
     env = LocomotionEnv(terrain_cfg, seed=0)
     env.reset()
     for _ in range(3):
@@ -360,6 +363,9 @@ def test_state_onto_a_pool_of_another_size_keeps_the_curriculum_and_restarts_the
     new.reset()
     assert torch.equal(new.pool.level[new.tile], cur.level)  # each env restarts at the level it had reached
     assert torch.all(new.state.base_pos[:, 0] < new.pool.sparse_start[new.tile])  # on the start platform
+    # the tiles' failure counts start afresh for the new pool, and its draws are recorded
+    assert new.curriculum.tile_fails.shape == (40,) and torch.all(new.curriculum.tile_fails == 1)
+    assert torch.equal(new.curriculum.tile, new.tile)
     # a state from before pool sizes were saved: the caller says the pool is new
     old = {k: v for k, v in st.items() if k != "pool_size"}
     again = LocomotionEnv(bigger, seed=5)

@@ -338,6 +338,13 @@ class CurriculumConfig:
     cells' failure rates (decayed counts, a memory of about 1,000 env steps). 0 draws uniformly. Our addition: a
     training aid that sends the revisits where the policy has forgotten or never learned a level, instead of
     spreading them over levels it crosses (docs/terrain.md)."""
+    tile_focus: float = 0.0
+    """Share of the tile draws weighted by how often each tile's recent episodes failed: within the (type, level)
+    cell an episode plays, variant v is drawn with probability (1 - F) / V + F x f_v / sum(f), f the tiles' failure
+    rates (an episode fails when it covers less than half the commanded distance; decayed counts with one failure
+    in two episodes to start, a memory of about 10,000 env steps). 0 draws uniformly. Our addition: a training aid
+    (hard-example mining, as prioritized level replay) for the rare tiles of a cell that the policy has not
+    learned, such as a raised first stone of a balance-beam row that stubs the feet (docs/terrain.md)."""
     arrival_level: str = "own"
     """The level of an env that a reset sends to another tile type (mixed terrain). 'own': the level it had
     reached on that type when it last played it. 'peers': the level that one of the latest 64 episodes on that
@@ -362,6 +369,8 @@ class CurriculumConfig:
                "a share in [0, 1] (0: uniform over the advanced types)")
         _check(0 <= self.revisit_focus <= 1, "CurriculumConfig.revisit_focus", self.revisit_focus,
                "a share in [0, 1] (0: revisited levels drawn uniformly)")
+        _check(0 <= self.tile_focus <= 1, "CurriculumConfig.tile_focus", self.tile_focus,
+               "a share in [0, 1] (0: the tiles of a cell drawn uniformly)")
         _check(self.arrival_level in ARRIVAL_LEVELS, "CurriculumConfig.arrival_level", self.arrival_level,
                f"one of {ARRIVAL_LEVELS}")
         _check(0 <= self.revisit < 1, "CurriculumConfig.revisit", self.revisit,

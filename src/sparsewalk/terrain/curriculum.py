@@ -14,6 +14,9 @@ FAIL_DECAY = 0.995
 """Per-update decay of the advanced types' failure counts (``adaptive_types``): a memory of ~200 env steps."""
 CELL_DECAY = 0.999
 """Per-update decay of the revisited cells' failure counts (``revisit_focus``): a memory of ~1,000 env steps."""
+TILE_DECAY = 0.9999
+"""Per-update decay of the tiles' failure counts (``tile_focus``): a memory of ~10,000 env steps, since a tile
+gets a small share of a cell's episodes."""
 RECENT_LEVELS = 64
 """``arrival_level='peers'``: how many of the latest ended episodes per tile type an arrival draws its level from."""
 
@@ -82,6 +85,19 @@ class TerrainCurriculum:
         """(types, K): the levels that the latest K episodes on each type that moved the curriculum left their env
         at (after its promotion or demotion), a ring; -1 where empty. ``arrival_level='peers'`` draws from it."""
         self.recent_next = torch.zeros(len(pool.types), dtype=torch.long)
+        P = int(table.max()) + 1
+        self.tile_type = torch.full((P,), -1, dtype=torch.long)
+        """(P,): the type of each pool tile."""
+        for name, per_level in pool.cell.items():
+            for ids in per_level.values():
+                self.tile_type[torch.tensor(ids)] = t[name]
+        self.tile = torch.full((n,), -1, dtype=torch.long)
+        """The pool index of the tile each env's episode plays (-1 before its first draw)."""
+        self.tile_fails = torch.ones(P, dtype=torch.float64)
+        self.tile_ended = torch.full((P,), 2.0, dtype=torch.float64)
+        """Decayed counts of each tile's ended episodes that failed (covered less than half the commanded
+        distance), and of all of them; one failure in two episodes to start, so that an unseen tile is drawn as
+        often as a failing one. ``tile_focus`` draws a cell's variants by their ratio."""
 
     def set_iteration(self, iteration: int) -> None:
         self.iteration = iteration
@@ -101,6 +117,14 @@ class TerrainCurriculum:
             up &= ~soft | (miss <= self.cfg.soft_promote_miss)
             down |= soft & (miss > self.cfg.soft_demote_miss)
         down &= ~up
+        if self.cfg.tile_focus > 0:  # how each tile went (soft episodes play no tile)
+            real = self.tile[ids] >= 0
+            if miss is not None:
+                real &= torch.isnan(miss)
+            self.tile_fails *= TILE_DECAY
+            self.tile_ended *= TILE_DECAY
+            self.tile_fails.index_add_(0, self.tile[ids[real]], down[real].double())
+            self.tile_ended.index_add_(0, self.tile[ids[real]], torch.ones(int(real.sum()), dtype=torch.float64))
         back = self.revisit[ids]
         if self.cfg.revisit_focus > 0:  # how each revisited cell went
             cell = self.type[ids[back]] * NUM_LEVELS + self.played[ids[back]]
@@ -183,7 +207,26 @@ class TerrainCurriculum:
             play = torch.where(back, easier, play)
             self.revisit[ids] = back
         self.played[ids] = play
-        return self.table[self.type[ids], play, v]
+        if self.cfg.tile_focus > 0:  # drawn only when on: the random stream of other runs is unchanged
+            v = self._focused_variants(self.type[ids], play)
+        tiles = self.table[self.type[ids], play, v]
+        self.tile[ids] = tiles
+        return tiles
+
+    def tile_failure_rates(self) -> torch.Tensor:
+        """(P,): the share of each tile's recent episodes that failed (``tile_focus``)."""
+        return self.tile_fails / self.tile_ended.clamp(min=1e-9)
+
+    def _focused_variants(self, types: torch.Tensor, levels: torch.Tensor) -> torch.Tensor:
+        """A variant of each (type, level) cell: (1 - F) uniform, F by its tiles' failure rates."""
+        cells = self.table[types, levels]  # (k, V) pool indices, -1 where a cell has fewer tiles
+        have = cells >= 0
+        uniform = have.double() / have.sum(-1, keepdim=True).double()
+        f = torch.where(have, self.tile_failure_rates()[cells.clamp(min=0)], torch.zeros_like(uniform))
+        total = f.sum(-1, keepdim=True)
+        share = torch.where(total > 0, f / total.clamp(min=1e-12), uniform)
+        a = self.cfg.tile_focus
+        return torch.multinomial((1 - a) * uniform + a * share, 1, generator=self.gen).squeeze(-1)
 
     def cell_failure_rates(self) -> torch.Tensor:
         """(types, levels): the share of each cell's recent revisits that failed (``revisit_focus``)."""
@@ -227,6 +270,11 @@ class TerrainCurriculum:
                     worst = int(rates[t].argmax())
                     out[f"terrain/revisit_worst_level_{name}"] = float(worst)
                     out[f"terrain/revisit_worst_fail_{name}"] = float(rates[t, worst])
+        if self.cfg.tile_focus > 0:  # per type: the share of its tiles that fail more often than not
+            rates = self.tile_failure_rates()
+            for name, t in self.type_ids.items():
+                if name != "flat":
+                    out[f"terrain/tiles_failing_{name}"] = (rates[self.tile_type == t] > 0.5).double().mean().item()
         if self.adv_ids is not None and self.cfg.progressive:
             for name, f, w in zip(ADVANCED_TYPES, self.failure_rates().tolist(), self.advanced_weights().tolist()):
                 out[f"terrain/fail_{name}"] = f
@@ -238,7 +286,8 @@ class TerrainCurriculum:
         return {"type": self.type.clone(), "level": self.level.clone(), "levels": self.levels.clone(),
                 "iteration": self.iteration, "fails": self.fails.clone(), "ended": self.ended.clone(),
                 "revisit": self.revisit.clone(), "recent": self.recent.clone(), "recent_next": self.recent_next.clone(),
-                "played": self.played.clone(), "cell_fails": self.cell_fails.clone(), "cell_ended": self.cell_ended.clone()}
+                "played": self.played.clone(), "cell_fails": self.cell_fails.clone(), "cell_ended": self.cell_ended.clone(),
+                "tile": self.tile.clone(), "tile_fails": self.tile_fails.clone(), "tile_ended": self.tile_ended.clone()}
 
     def load_state_dict(self, st: dict) -> None:
         self.type, self.level, self.iteration = st["type"].clone(), st["level"].clone(), st["iteration"]
@@ -259,3 +308,11 @@ class TerrainCurriculum:
             self.played = self.level.clone()
             self.cell_fails.fill_(1.0)
             self.cell_ended.fill_(1.0)
+        if "tile_fails" in st and st["tile_fails"].shape == self.tile_fails.shape:
+            self.tile = st["tile"].clone()
+            self.tile_fails, self.tile_ended = st["tile_fails"].clone(), st["tile_ended"].clone()
+        else:  # older checkpoints, or a pool of another size: the tiles' counts start afresh, and the
+            # episodes under way (which the caller resets) count for no tile
+            self.tile.fill_(-1)
+            self.tile_fails.fill_(1.0)
+            self.tile_ended.fill_(2.0)
