@@ -35,12 +35,20 @@ def test_each_ablation_differs_from_proposed_only_in_its_name(name):
     assert sorted(d.split(":")[0] for d in diffs) == ABLATION_DIFFS[name]
 
 
+def test_the_campaign_student_takes_the_campaign_teachers_settings_and_nothing_else():
+    ignore = ("preset", "train.run_dir", "train.max_iterations")
+    teacher = config_diff(get_preset("hmap_gt"), get_preset("hmap_gt_campaign"), ignore=ignore)
+    student = config_diff(get_preset("proposed"), get_preset("proposed_campaign"), ignore=ignore)
+    assert teacher and sorted(student) == sorted(teacher)
+
+
 def test_every_preset_sets_its_published_run_length():
     from sparsewalk.config.presets import PRESETS
 
     lengths = {name: make().train.max_iterations for name, make in PRESETS.items()}
     assert lengths.pop("flat_blind") == 500 and lengths.pop("hmap_gt") == 400
     assert lengths.pop("hmap_gt_campaign") == 4000  # a campaign across sessions, resumed
+    assert lengths.pop("proposed_campaign") == 4000
     assert set(lengths.values()) == {3000}  # proposed and its ablations: no single published run
 
 

@@ -83,6 +83,17 @@ def proposed() -> Config:
     )
 
 
+def proposed_campaign() -> Config:
+    """The campaign's depth student (issue 24): ``proposed`` with the campaign teacher's training settings
+    (commands, on-track starts, foot-in-pit ends, the progressive curriculum ramped over 300 iterations and
+    adaptive draws of the advanced types). Distil it from the campaign teacher with ``--train.teacher`` and
+    ``--ppo.epochs 1`` (scripts/campaign_student.sh); the paper's model and losses are unchanged."""
+    base = campaign_teacher_settings(proposed(), CAMPAIGN_ADAPTIVE_TYPES)
+    return dataclasses.replace(base, preset="proposed_campaign",
+                               train=dataclasses.replace(base.train, run_dir="runs/proposed_campaign",
+                                                         max_iterations=CAMPAIGN_ITERATIONS))
+
+
 def _ablation(name: str, doc: str, model: dict | None = None, env: Callable[[Config], dict] | None = None):
     """A preset that differs from ``proposed`` only in the given model fields / env fields."""
 
@@ -122,6 +133,7 @@ PRESETS: dict[str, Callable[[], Config]] = {
     "hmap_gt": hmap_gt,
     "hmap_gt_campaign": hmap_gt_campaign,
     "proposed": proposed,
+    "proposed_campaign": proposed_campaign,
     **ABLATIONS,
 }
 

@@ -117,8 +117,10 @@ def config_diff(a: Config, b: Config, ignore: tuple[str, ...] = ()) -> list[str]
     return out
 
 
-RESUME_FREE = ("train.max_iterations", "train.device", "train.run_dir", "train.resume_changes")
-"""Fields that may always differ on ``--resume`` (a moved or copied run dir resumes where it is now)."""
+RESUME_FREE = ("train.max_iterations", "train.device", "train.run_dir", "train.resume_changes", "sim.nthread",
+               "train.torch_threads")
+"""Fields that may always differ on ``--resume``: a moved or copied run dir resumes where it is now, and the thread
+counts (for example one each for two runs sharing a 2-core host) change the speed, not what is learned."""
 
 
 def resume_check(saved: Config, cfg: Config, where: Path, iteration: int, log: bool = True) -> list[str]:
@@ -132,7 +134,7 @@ def resume_check(saved: Config, cfg: Config, where: Path, iteration: int, log: b
     if refused:
         raise CheckpointError(
             f"cannot resume {where}: the requested config differs from the checkpoint's in " + "; ".join(refused)
-            + " (train.max_iterations and train.device may always change on --resume; name others in"
+            + " (train.max_iterations, train.device and the thread counts may always change on --resume; name others in"
             f" --train.resume-changes, which allows fields under {', '.join(RESUME_CHANGEABLE)})")
     if diffs and log:
         line = {"time": datetime.datetime.now().isoformat(timespec="seconds"), "iteration": iteration,
