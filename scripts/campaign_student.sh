@@ -6,27 +6,15 @@
 #   - it has none and checkpoints/campaign/student/policy.pt exists: warm-start from that slim policy;
 #   - neither: start the distillation afresh.
 # One PPO epoch per update (--ppo.epochs 1, as rsl_rl's Distillation): 3.5x the env steps/s of 5 epochs on the
-# 2-core host (docs/model.md). THREADS (default 0: every core) sets the physics and torch threads, 1 when the
-# teacher shares the host. Extra arguments go to `sparsewalk train`.
+# 2-core host (docs/model.md). THREADS=1 when the teacher shares the host (scripts/campaign_lib.sh).
+# Extra arguments go to `sparsewalk train`.
 # Run it in the background: nohup scripts/campaign_student.sh > ~/campaign/student.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/campaign_lib.sh
 RUN_DIR=${RUN_DIR:-$HOME/campaign/student18}
-THREADS=${THREADS:-0}
-if [ "$THREADS" -gt 0 ]; then  # also OpenMP's and numba's pools: an idle OpenMP worker spins on a shared core
-  export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS
-fi
 RECIPE=(--preset proposed_campaign --train.teacher checkpoints/campaign/teacher/policy.pt --ppo.epochs 1
         --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35 --env.curriculum.revisit-focus 0.75
         --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16 --env.curriculum.class-weights 0.7 0.15 0.15
-        --env.curriculum.arrival-level peers --train.save-interval 10
-        --sim.nthread "$THREADS" --train.torch-threads "$THREADS")
-if [ -f "$RUN_DIR/checkpoint.pt" ]; then
-  init=$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["train"]["init_from"])' "$RUN_DIR/config.json")
-  exec sparsewalk train "${RECIPE[@]}" --train.run-dir "$RUN_DIR" --resume --train.init-from "$init" "$@"
-fi
-if [ -f checkpoints/campaign/student/policy.pt ]; then
-  exec sparsewalk train "${RECIPE[@]}" --train.run-dir "$RUN_DIR" \
-    --train.init-from checkpoints/campaign/student/policy.pt "$@"
-fi
-exec sparsewalk train "${RECIPE[@]}" --train.run-dir "$RUN_DIR" "$@"
+        --env.curriculum.arrival-level peers --train.save-interval 10)
+campaign_train "$RUN_DIR" checkpoints/campaign/student/policy.pt "${RECIPE[@]}" "$@"

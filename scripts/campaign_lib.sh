@@ -1,0 +1,25 @@
+# Sourced by scripts/campaign_teacher.sh and scripts/campaign_student.sh: thread settings, and the step that
+# resumes a campaign run or starts it.
+# THREADS (default 0: every core) sets the physics and torch threads; 1 when the two runs share the 2-core host.
+THREADS=${THREADS:-0}
+if [ "$THREADS" -gt 0 ]; then  # also OpenMP's and numba's pools: an idle OpenMP worker spins on a shared core
+  export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS
+fi
+
+# campaign_train RUN_DIR WARM_START ARGS...: resume RUN_DIR exactly when it has a checkpoint (with the warm start it
+# was begun from, which --resume requires unchanged); else start it, from the slim policy WARM_START when that
+# file exists. ARGS: the recipe, then the caller's extra arguments.
+campaign_train() {
+  local run_dir=$1 warm=$2
+  shift 2
+  local common=("$@" --sim.nthread "$THREADS" --train.torch-threads "$THREADS" --train.run-dir "$run_dir")
+  if [ -f "$run_dir/checkpoint.pt" ]; then
+    local init
+    init=$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["train"]["init_from"])' "$run_dir/config.json")
+    exec sparsewalk train "${common[@]}" --resume --train.init-from "$init"
+  fi
+  if [ -f "$warm" ]; then
+    exec sparsewalk train "${common[@]}" --train.init-from "$warm"
+  fi
+  exec sparsewalk train "${common[@]}"
+}
