@@ -71,7 +71,11 @@ def test_crossing_sweep_writes_the_matrix(tiny_run_policy, tmp_path, monkeypatch
     def fake_eval(act, cfg, t, lv, **kw):  # the real eval takes minutes per cell; only the plumbing is tested
         return fake_rows(types=[t], levels=[lv])[0]
 
+    def fake_sweep(act, cfg, cells, **kw):
+        return [fake_rows(types=[t], levels=[lv])[0] for t, lv in cells]
+
     monkeypatch.setattr(crossing, "evaluate_crossing", fake_eval)
+    monkeypatch.setattr(crossing, "evaluate_sweep", fake_sweep)
     prefix = tmp_path / "rep"
     assert main(["eval", "--checkpoint", tiny_run_policy, "--terrain", terrain, "--level", level, "--quiet",
                  "--out", str(prefix)]) == 0

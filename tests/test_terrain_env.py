@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from sparsewalk.config import ConfigError
 from sparsewalk.env import LocomotionEnv
 
 
@@ -211,6 +212,36 @@ def test_crossing_eval_reports_the_paper_metrics(tiny_run_policy):
     for k in ("success_rate", "traversal_rate", "mev"):
         assert 0.0 <= r[k] <= 1.0
     assert r["success_rate"] <= r["traversal_rate"] + 1e-9
+
+
+def test_batched_sweep_plays_the_one_cell_tiles_with_the_robots_split_evenly(tiny_run_policy):
+    from sparsewalk.env import LocomotionEnv
+    from sparsewalk.eval.crossing import crossing_config, evaluate_sweep
+    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+
+    policy, cfg, _ = load_policy(tiny_run_policy)
+    cells = [("gaps", 0), ("stepping_stones", 3), ("balance_beams", 1)]
+    env = LocomotionEnv(crossing_config(cfg, "mixed", -1, 12, 2, 0.8), seed=1, cells=cells)
+    assert len(env.pool) == 6 and env.cells[1] == ("stepping_stones_low", 3)
+    for c, (t, lv) in enumerate(env.cells):  # the very tiles of each cell's one-cell eval
+        one = LocomotionEnv(crossing_config(cfg, t, lv, 4, 2, 0.8), seed=1)
+        for v in range(2):
+            mine = env.pool.layouts[2 * c + v]
+            assert (mine.type, mine.level) == (t, lv)
+            assert np.array_equal(mine.boxes, one.pool.layouts[v].boxes) and mine.pit_depth == one.pool.layouts[v].pit_depth
+        one.close()
+    for _ in range(2):  # every episode of a robot plays its tile: 4 robots a cell, 2 on each of its tiles
+        env.reset()
+        assert env.tile.tolist() == [0, 1, 0, 1, 2, 3, 2, 3, 4, 5, 4, 5]
+        assert torch.all(env.state.base_pos[:, 0] < env.pool.sparse_start[env.tile])
+    env.close()
+    rows = evaluate_sweep(deterministic_actor(policy), cfg, cells, robots=4, tiles=2, progress=False, episode_s=1.0)
+    assert [(r["terrain"], r["level"], r["robots"], r["tiles"]) for r in rows] == [
+        ("gaps", 0, 4, 2), ("stepping_stones_low", 3, 4, 2), ("balance_beams", 1, 4, 2)]
+    for r in rows:
+        assert sorted(r["per_tile"]) == [0, 1] and all(0.0 <= r[k] <= 1.0 for k in ("success_rate", "traversal_rate", "mev"))
+    with pytest.raises(ConfigError, match="multiple of the cells"):
+        LocomotionEnv(crossing_config(cfg, "mixed", -1, 5, 2, 0.8), seed=1, cells=cells)
 
 
 def test_crossing_eval_starts_every_robot_on_the_start_platform_of_the_papers_tiles(tiny_run_policy):

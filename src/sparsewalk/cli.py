@@ -93,6 +93,10 @@ class EvalCommand:
     """Crossing eval: randomly generated tiles the robots are spread over (the paper: 10)."""
     vx: float = 0.8
     """Crossing eval: forward velocity command [m/s]."""
+    batch: bool = True
+    """Crossing eval of several cells (types x levels): run them all in one batched env, the same tiles each
+    with the robots split evenly over them, instead of one env per cell in turn (``--no-batch``, where each
+    robot's tile is drawn at random). Faster, most of all for the depth student at a few robots a cell."""
     gt_map: bool = False
     """Crossing eval, diagnostic for a policy with a terrain reconstructor: feed its estimator the ground-truth
     H^b instead of its reconstruction (as AdaSmpl does in training), to tell reconstruction errors from policy
@@ -548,7 +552,7 @@ def _eval(argv: list[str]) -> int:
 
 
 def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
-    from sparsewalk.eval.crossing import crossing_markdown, evaluate_crossing, write_crossing
+    from sparsewalk.eval.crossing import crossing_markdown, evaluate_crossing, evaluate_sweep, write_crossing
     from sparsewalk.eval.policy_io import deterministic_actor
     from sparsewalk.terrain import resolve_type
 
@@ -563,9 +567,14 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
         act = deterministic_actor(policy, gt_map=cmd.gt_map)
     except ValueError as e:
         raise ConfigError(f"invalid option --gt-map for {cmd.checkpoint} (preset {cfg.preset!r}): {e}") from None
-    rows = [evaluate_crossing(act, cfg, t, lv, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
-                              progress=not cmd.quiet) | ({"map_input": "ground_truth"} if cmd.gt_map else {})
-            for t in types for lv in levels]
+    cells = [(t, lv) for t in types for lv in levels]
+    if cmd.batch and len(cells) > 1:
+        rows = evaluate_sweep(act, cfg, cells, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
+                              progress=not cmd.quiet)
+    else:
+        rows = [evaluate_crossing(act, cfg, t, lv, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
+                                  progress=not cmd.quiet) for t, lv in cells]
+    rows = [r | ({"map_input": "ground_truth"} if cmd.gt_map else {}) for r in rows]
     prefix = Path(cmd.out) if cmd.out else Path(cmd.checkpoint).with_name("crossing_report")
     jp, mp = write_crossing(rows, prefix, cmd.checkpoint)
     print(crossing_markdown(rows, cmd.checkpoint))

@@ -83,8 +83,13 @@ class LocomotionEnv:
     Every tensor lives on ``device`` (``--train.device``): the CPU, or the GPU that MuJoCo Warp steps on, whose
     state the env then reads in place."""
 
-    def __init__(self, cfg: Config, seed: int = 0) -> None:
+    def __init__(self, cfg: Config, seed: int = 0, cells: list[tuple[str, int]] | None = None) -> None:
+        """``cells`` (a batched eval of many (type, level) cells): the pool holds only those cells,
+        ``env.curriculum.variants`` tiles each, every cell drawn as the one-cell pool of ``env.terrain`` = its
+        type and ``env.level`` = its level would draw it; the envs are split evenly over the cells in order
+        (env i plays cell i // (N / len(cells))) and over each cell's tiles in turn, and keep their tile."""
         self.cfg = cfg
+        self.cells = list(cells) if cells is not None else None
         ec = cfg.env
         self.num_envs = n = ec.num_envs
         self.dt = cfg.sim.control_dt
@@ -100,7 +105,14 @@ class LocomotionEnv:
             self.terrain_mode = mode = ec.terrain if ec.terrain == "mixed" else resolve_type(ec.terrain)
             types = TERRAIN_TYPES if mode == "mixed" else (mode,)
             levels = (ec.level,) if ec.level >= 0 else tuple(range(10))
-            self.pool = TerrainPool(types, ec.terrain_cfg, cfg.sim, ec.curriculum.variants, seed, levels)
+            if self.cells is not None:
+                if ec.terrain != "mixed" or ec.level >= 0 or not self.cells or n % len(self.cells):
+                    raise ConfigError(f"a batched eval of {len(self.cells)} cells needs --env.terrain mixed, "
+                                      f"--env.level -1 and a number of envs that is a multiple of the cells "
+                                      f"(got terrain {ec.terrain!r}, level {ec.level}, {n} envs)")
+                self.cells = [(resolve_type(t), int(lv)) for t, lv in self.cells]
+            self.pool = TerrainPool(types, ec.terrain_cfg, cfg.sim, ec.curriculum.variants, seed, levels,
+                                    cells=self.cells)
         elif self.need_heightmaps:
             raise ConfigError("heightmaps need a terrain: --env.terrain flat has none; allowed 'mixed' or a "
                               "tile type, or turn off --env.policy-heightmaps/--env.privileged-heightmaps")
@@ -143,6 +155,10 @@ class LocomotionEnv:
             from sparsewalk.terrain.curriculum import TerrainCurriculum
 
             self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, self.terrain_mode, ec.level, self.gen)
+            if self.cells is not None:
+                per, V = n // len(self.cells), ec.curriculum.variants
+                j = torch.arange(n)
+                self.curriculum.pin((j // per) * V + (j % per) % V)  # the pool holds the cells in order
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
                                          ec.terrain_cfg.tile_width)
         self.soft = torch.zeros(n, dtype=torch.bool)

@@ -67,12 +67,35 @@ def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: i
     ))
 
 
-@torch.no_grad()
 def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int = 500, tiles: int = 10,
                       vx: float = 0.8, seed: int = 1, progress: bool = True, episode_s: float | None = None) -> dict:
     """``episode_s`` shortens the episode (smoke tests); None keeps the training episode length."""
     ecfg = crossing_config(cfg, terrain, level, robots, tiles, vx, episode_s)
     env = LocomotionEnv(ecfg, seed=seed)
+    out = _cross(act, env, f"eval {terrain} L{level}", progress)
+    env.close()
+    return _row(out, torch.ones(env.num_envs, dtype=torch.bool), terrain, level, vx, seed, ecfg)
+
+
+def evaluate_sweep(act, cfg: Config, cells: list[tuple[str, int]], *, robots: int = 100, tiles: int = 4,
+                   vx: float = 0.8, seed: int = 1, progress: bool = True, episode_s: float | None = None) -> list[dict]:
+    """:func:`evaluate_crossing` of every (type, level) in ``cells`` at once: one env of ``robots`` x len(cells)
+    robots, so the policy and the physics run batched over the cells (a sweep of the depth student at 10 robots
+    a cell is otherwise bound by per-step overheads). Each cell plays the same tiles as its one-cell eval with
+    this ``seed``; its robots are split evenly over them (the one-cell eval draws each robot's tile at random),
+    and the random streams of the starts differ, so the figures agree within sampling noise, not exactly."""
+    ecfg = crossing_config(cfg, "mixed", -1, robots * len(cells), tiles, vx, episode_s)
+    env = LocomotionEnv(ecfg, seed=seed, cells=cells)
+    out = _cross(act, env, f"eval sweep of {len(cells)} cells", progress)
+    env.close()
+    cell = torch.arange(env.num_envs) // robots
+    return [_row(out, cell == c, t, lv, vx, seed, ecfg) for c, (t, lv) in enumerate(env.cells)]
+
+
+@torch.no_grad()
+def _cross(act, env: LocomotionEnv, desc: str, progress: bool) -> dict:
+    """One episode per robot of ``env`` with ``act``: its per-robot outcomes (success, progress, touchdowns,
+    edge violations, reconstruction error sums)."""
     if hasattr(act, "reset"):
         act.reset()
     obs = env.reset()
@@ -88,9 +111,8 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
     touchdowns = torch.zeros(n)
     violations = torch.zeros(n)
     mae_sum, mae_count = torch.zeros(n, dtype=torch.float64), torch.zeros(n, dtype=torch.float64)
-    bias = {k: torch.zeros((), dtype=torch.float64) for k in ("foothold_sum", "foothold_n", "pit_sum", "pit_n")}
-    for _ in tqdm(range(env.max_episode_steps), desc=f"eval {terrain} L{level}", unit="step", disable=not progress,
-                  leave=False):
+    bias = {k: torch.zeros(n, dtype=torch.float64) for k in ("foothold_sum", "foothold_n", "pit_sum", "pit_n")}
+    for _ in tqdm(range(env.max_episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
         a = act(obs)
         recon = getattr(act, "last_map", None)
         if recon is not None:  # reconstruction error of robots still crossing, at the state the obs shows
@@ -99,7 +121,7 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
             mae_sum += torch.where(live, err, torch.zeros(())).double()
             mae_count += live.double()
             for k, v in map_bias_sums(recon, hb).items():
-                bias[k] += v[live].double().sum()
+                bias[k] += torch.where(live, v.double(), torch.zeros((), dtype=torch.float64))
         res = env.step(a)
         s = env.state
         ended = res.terminated | res.truncated
@@ -120,24 +142,36 @@ def evaluate_crossing(act, cfg: Config, terrain: str, level: int, *, robots: int
         obs = res.obs
         if not live.any():
             break
-    env.close()
-    length = end - start
-    traversal = torch.where(success, torch.ones(n), (best / length).clamp(0, 1))
+    return {"pool": pool, "start": start, "end": end, "tile": tile_of_robot, "success": success, "fell": fell,
+            "best": best, "touchdowns": touchdowns, "violations": violations, "mae_sum": mae_sum,
+            "mae_count": mae_count, "bias": bias, "episode_s": env.max_episode_steps * env.dt}
+
+
+def _row(out: dict, m: torch.Tensor, terrain: str, level: int, vx: float, seed: int, ecfg: Config) -> dict:
+    """The report row of the robots ``m`` of :func:`_cross`'s outcomes ``out``."""
+    pool = out["pool"]
+    start, success, tile_of_robot = out["start"][m], out["success"][m], out["tile"][m]
+    mae_sum, mae_count = out["mae_sum"][m], out["mae_count"][m]
+    bias = {k: v[m].sum() for k, v in out["bias"].items()}
+    n = int(m.sum())
+    length = out["end"][m] - start
+    traversal = torch.where(success, torch.ones(n), (out["best"][m] / length).clamp(0, 1))
     per_tile = {}
+    V = ecfg.env.curriculum.variants  # a cell's tiles are V consecutive pool indices: report them as 0..V-1
     for t in tile_of_robot.unique().tolist():
-        m = tile_of_robot == t
-        per_tile[int(t)] = {"robots": int(m.sum()), "success_rate": float(success[m].float().mean()),
+        k = tile_of_robot == t
+        per_tile[int(t) % V] = {"robots": int(k.sum()), "success_rate": float(success[k].float().mean()),
                             "pit_depth": float(pool.layouts[int(t)].pit_depth)}
-        if mae_count[m].sum() > 0:
-            per_tile[int(t)]["mae_cm"] = 100.0 * float(mae_sum[m].sum() / mae_count[m].sum())
-    total_td = float(touchdowns.sum())
+        if mae_count[k].sum() > 0:
+            per_tile[int(t) % V]["mae_cm"] = 100.0 * float(mae_sum[k].sum() / mae_count[k].sum())
+    total_td = float(out["touchdowns"][m].sum())
     return {
         "terrain": terrain, "level": level, "robots": n, "tiles": len(per_tile), "vx": vx, "seed": seed,
         "heading_gain": ecfg.env.commands.heading_gain, "tiles_from": "Appendix B (default TerrainConfig)",
         "success_rate": float(success.float().mean()),
         "traversal_rate": float(traversal.mean()), "traversal_std": float(traversal.std()) if n > 1 else 0.0,
-        "mev": float(violations.sum()) / total_td if total_td else 0.0,
-        "fall_rate": float(fell.float().mean()), "touchdowns": int(total_td), "episode_s": env.max_episode_steps * env.dt,
+        "mev": float(out["violations"][m].sum()) / total_td if total_td else 0.0,
+        "fall_rate": float(out["fell"][m].float().mean()), "touchdowns": int(total_td), "episode_s": out["episode_s"],
         "success_distance_m": float(length.mean()),
         "sparse_length_m": float((pool.sparse_end[tile_of_robot] - start).mean()), "per_tile": per_tile,
         **({"mae_cm": 100.0 * float(mae_sum.sum() / mae_count.sum())} if mae_count.sum() > 0 else {}),

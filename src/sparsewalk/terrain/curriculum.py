@@ -91,6 +91,13 @@ class TerrainCurriculum:
         for name, per_level in pool.cell.items():
             for ids in per_level.values():
                 self.tile_type[torch.tensor(ids)] = t[name]
+        self.tile_level = torch.full((P,), -1, dtype=torch.long)
+        """(P,): the level of each pool tile."""
+        for per_level in pool.cell.values():
+            for lv, ids in per_level.items():
+                self.tile_level[torch.tensor(ids)] = lv
+        self.pinned: torch.Tensor | None = None
+        """(N,) pool indices: every episode of env i plays tile ``pinned[i]`` (:meth:`pin`), or None."""
         self.tile = torch.full((n,), -1, dtype=torch.long)
         """The pool index of the tile each env's episode plays (-1 before its first draw)."""
         self.tile_fails = torch.ones(P, dtype=torch.float64)
@@ -188,8 +195,17 @@ class TerrainCurriculum:
         share = f / f.sum() if f.sum() > 0 else torch.full_like(f, 1 / len(f))
         return (1 - a) / len(f) + a * share
 
+    def pin(self, tiles: torch.Tensor) -> None:
+        """Every episode of env i plays pool tile ``tiles[i]`` from now on (a batched eval of many cells)."""
+        self.pinned = tiles.clone()
+
     def sample_tiles(self, ids: torch.Tensor) -> torch.Tensor:
         """Draw types (and a random variant) for ``ids``; returns their pool indices."""
+        if self.pinned is not None:
+            tiles = self.pinned[ids]
+            self.type[ids], self.level[ids] = self.tile_type[tiles], self.tile_level[tiles]
+            self.played[ids], self.tile[ids] = self.level[ids], tiles
+            return tiles
         self.levels[ids, self.type[ids]] = self.level[ids]
         before = self.type[ids].clone()
         self.sample_types(ids)

@@ -88,18 +88,25 @@ class TerrainPool:
     """
 
     def __init__(self, types: tuple[str, ...], cfg: TerrainConfig, sim: SimConfig, variants: int, seed: int,
-                 levels: tuple[int, ...] = tuple(range(NUM_LEVELS))) -> None:
+                 levels: tuple[int, ...] = tuple(range(NUM_LEVELS)),
+                 cells: list[tuple[str, int]] | None = None) -> None:
+        """``variants`` tiles for every type in ``types`` at every level in ``levels``, from one generator seeded
+        with ``seed``. With ``cells`` (a list of (type, level), types among ``types``), only those cells, and each
+        drawn as a pool of that one cell would draw it (a generator of its own seeded with ``seed``): so a
+        batched sweep plays the very tiles of the one-cell evals (:func:`sparsewalk.eval.crossing.evaluate_sweep`)."""
         self.types, self.cfg = types, cfg
         rng = np.random.default_rng(seed)
         self.layouts: list[TileLayout] = []
         self.index: list[TileIndex] = []
         self.cell: dict[str, dict[int, list[int]]] = {t: {} for t in types}
-        for t in types:
-            for lv in levels:
-                for v in range(variants):
-                    self.cell[t].setdefault(lv, []).append(len(self.layouts))
-                    self.layouts.append(generate(t, lv, cfg, rng))
-                    self.index.append(TileIndex(t, lv, v))
+        plan = cells if cells is not None else [(t, lv) for t in types for lv in levels]
+        for t, lv in plan:
+            if cells is not None:
+                rng = np.random.default_rng(seed)
+            for v in range(variants):
+                self.cell[t].setdefault(lv, []).append(len(self.layouts))
+                self.layouts.append(generate(t, lv, cfg, rng))
+                self.index.append(TileIndex(t, lv, v))
         self.num_boxes = max(len(layout.boxes) for layout in self.layouts)
         self.models = [build_tile_model(layout, sim, self.num_boxes) for layout in self.layouts]
         H = max(layout.heights.shape[0] for layout in self.layouts)
