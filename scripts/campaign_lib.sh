@@ -8,7 +8,7 @@ fi
 
 # campaign_train RUN_DIR WARM_START ARGS...: resume RUN_DIR exactly when it has a checkpoint (with the warm start it
 # was begun from, which --resume requires unchanged); else start it, from the slim policy WARM_START when that
-# file exists. ARGS: the recipe, then the caller's extra arguments.
+# file exists, and at the curriculum levels it was trained at. ARGS: the recipe, then the caller's extra arguments.
 campaign_train() {
   local run_dir=$1 warm=$2
   shift 2
@@ -18,8 +18,13 @@ campaign_train() {
     init=$(python -c 'import json, sys; print(json.load(open(sys.argv[1]))["train"]["init_from"])' "$run_dir/config.json")
     exec sparsewalk train "${common[@]}" --resume --train.init-from "$init"
   fi
-  if [ -f "$warm" ]; then
-    exec sparsewalk train "${common[@]}" --train.init-from "$warm"
+  if [ -f "$warm" ]; then  # with the curriculum it was at, when the policy records it (policy.pt since session 18)
+    local curriculum=()
+    if python -c 'import sys, torch; sys.exit("curriculum" not in torch.load(sys.argv[1], weights_only=False))' \
+        "$warm"; then
+      curriculum=(--train.init-curriculum)
+    fi
+    exec sparsewalk train "${common[@]}" --train.init-from "$warm" "${curriculum[@]}"
   fi
   exec sparsewalk train "${common[@]}"
 }

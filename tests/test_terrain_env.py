@@ -159,6 +159,42 @@ def test_hmap_gt_trains_and_resumes_exactly(terrain_cfg, tmp_path):
     b.env.close()
 
 
+def test_warm_start_can_take_the_curriculum_of_the_run_that_wrote_the_policy(terrain_cfg, tmp_path):
+    from sparsewalk.train.checkpoint import CheckpointError
+    from sparsewalk.train.trainer import Trainer
+
+    first = Trainer(dataclasses.replace(terrain_cfg, train=dataclasses.replace(
+        terrain_cfg.train, run_dir=str(tmp_path / "a"))), quiet=True)
+    cur = first.env.curriculum
+    cur.level[:] = torch.arange(first.env.num_envs) % 10  # levels a fresh run would not draw
+    cur.levels[:] = 7
+    cur.cell_fails[0, 3] = 5.0
+    first.save()
+    first.env.close()
+    slim = torch.load(tmp_path / "a" / "policy.pt", weights_only=False)
+    assert torch.equal(slim["curriculum"]["level"], cur.level)  # the slim policy records the curriculum
+    warm_cfg = lambda name, **kw: dataclasses.replace(terrain_cfg, train=dataclasses.replace(  # noqa: E731
+        terrain_cfg.train, run_dir=str(tmp_path / name), init_from=str(tmp_path / "a" / "policy.pt"), **kw))
+    warm = Trainer(warm_cfg("b", init_curriculum=True), quiet=True)
+    w = warm.env.curriculum
+    assert torch.equal(w.levels[:, 1:], cur.levels[:, 1:]) and w.cell_fails[0, 3] == 5.0
+    # the reset that started the run kept each env's level on the type it plays
+    assert torch.equal(warm.env.pool.level[warm.env.tile], w.level)
+    warm.env.close()
+    plain = Trainer(warm_cfg("c"), quiet=True)  # without the flag, the curriculum starts afresh
+    assert torch.all(plain.env.curriculum.cell_fails == 1.0)
+    plain.env.close()
+    del slim["curriculum"]  # a policy.pt written before it recorded the curriculum
+    torch.save(slim, tmp_path / "old.pt")
+    with pytest.raises(CheckpointError, match="holds no terrain curriculum"):
+        Trainer(dataclasses.replace(warm_cfg("d", init_curriculum=True), train=dataclasses.replace(
+            warm_cfg("d", init_curriculum=True).train, init_from=str(tmp_path / "old.pt"))), quiet=True)
+    more = dataclasses.replace(warm_cfg("e", init_curriculum=True), env=dataclasses.replace(
+        terrain_cfg.env, num_envs=terrain_cfg.env.num_envs * 2))
+    with pytest.raises(CheckpointError, match="same --env.num-envs"):
+        Trainer(more, quiet=True)
+
+
 def test_warm_start_from_a_blind_policy(tiny_cfg, terrain_cfg, tmp_path):
     from sparsewalk.train.trainer import Trainer, warm_start
 

@@ -764,6 +764,11 @@ class TrainConfig:
     policy.pt both record it) when it is lower than ppo.learning_rate: a trained policy's KL-adapted rate is
     often 10-50x lower, and the first full-rate Adam steps would undo what it learned. A policy.pt that does
     not record its rate (written before it did) starts at 1e-5, the bottom of the adaptive range."""
+    init_curriculum: bool = False
+    """With ``init_from``: also start the terrain curriculum where that run left it (the slim policy.pt records
+    it): every env's level on each tile type, the failure counts and the rings of recent levels. It needs the
+    same number of envs; the tiles' failure counts start afresh on a pool of another size. For a campaign whose
+    run dir is gone, warm-started from its committed policy, so that it does not climb the levels again."""
 
     resume_changes: tuple[str, ...] = ()
     """On ``--resume``, config fields under these dotted names (e.g. ``env.curriculum.revisit`` or

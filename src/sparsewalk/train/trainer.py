@@ -156,8 +156,25 @@ class Trainer:
                     self.ppo.learning_rate = float(lr)
                     for group in self.ppo.optimizer.param_groups:
                         group["lr"] = self.ppo.learning_rate
+                if cfg.train.init_curriculum:
+                    self._init_curriculum(src, cfg.train.init_from)
             self._fresh_start()
             self.obs = self.env.reset()
+
+    def _init_curriculum(self, src: dict, path: str) -> None:
+        """``--train.init-curriculum``: the terrain curriculum of the run that wrote ``src``."""
+        cur = self.env.curriculum
+        saved = src.get("curriculum")
+        if cur is None or saved is None:
+            raise ckpt.CheckpointError(
+                f"--train.init-curriculum: {path} holds no terrain curriculum (a policy.pt written before it did, "
+                f"or a run on flat ground)" if cur is not None else
+                "--train.init-curriculum needs a terrain: this run has none (--env.terrain flat)")
+        if saved["level"].shape[0] != self.env.num_envs:
+            raise ckpt.CheckpointError(
+                f"--train.init-curriculum: {path} holds the curriculum of {saved['level'].shape[0]} envs, this run "
+                f"has {self.env.num_envs}: use the same --env.num-envs")
+        cur.load_state_dict(to_device(saved, self.env.device))
 
     def _build(self) -> None:
         """Policy, optimiser and rollout storage of the model kind ('mlp' here; see PaperTrainer)."""
@@ -193,6 +210,8 @@ class Trainer:
             "policy": to_device(self.policy.state_dict(), CPU),  # checkpoints any machine can read
             "learning_rate": self.ppo.learning_rate,  # where a warm start from this policy begins
         }
+        if not full and self.env.curriculum is not None:  # small, for --train.init-curriculum
+            out["curriculum"] = to_device(self.env.curriculum.state_dict(), CPU)
         if full:
             local = {"gen": self.gen.get_state(), "device": self.device.type, "env": self.env.state_dict(),
                      "obs": {k: v.clone() for k, v in self.obs.items()}, "learner": self._extra_state()}
