@@ -6,7 +6,9 @@
 #   - it has none and checkpoints/campaign/student/policy.pt exists: warm-start from that slim policy;
 #   - neither: start the distillation afresh.
 # One PPO epoch per update (--ppo.epochs 1, as rsl_rl's Distillation): 3.5x the env steps/s of 5 epochs on the
-# 2-core host (docs/model.md). THREADS=1 when the teacher shares the host (scripts/campaign_lib.sh).
+# 2-core host (docs/model.md). The teacher acts in a share of the steps that goes 0.5 -> 0.2 over 200 iterations
+# (the default 1 -> 0 over 40 left the student alone after 1 M env steps, and its levels sank: checkpoints/README.md).
+# THREADS=1 when the teacher shares the host (scripts/campaign_lib.sh).
 # Extra arguments go to `sparsewalk train`.
 # Run it in the background: nohup scripts/campaign_student.sh > ~/campaign/student.log 2>&1 &
 set -euo pipefail
@@ -16,5 +18,6 @@ RUN_DIR=${RUN_DIR:-$HOME/campaign/student18}
 RECIPE=(--preset proposed_campaign --train.teacher checkpoints/campaign/teacher/policy.pt --ppo.epochs 1
         --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35 --env.curriculum.revisit-focus 0.75
         --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16 --env.curriculum.class-weights 0.7 0.15 0.15
-        --env.curriculum.arrival-level peers --train.save-interval 10)
+        --env.curriculum.arrival-level peers --train.save-interval 10
+        --train.teacher-mix 0.5 0.2 --train.teacher-mix-iterations 200)
 campaign_train "$RUN_DIR" checkpoints/campaign/student/policy.pt "${RECIPE[@]}" "$@"

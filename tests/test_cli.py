@@ -118,6 +118,9 @@ def test_resume_with_named_setting_changes(tiny_run, tmp_path, capsys):
                         "--train.max-iterations", str(n + 3)], capsys)
     assert code == 0 and f"iterations={n + 3}" in out
     assert len((rd / "config_changes.jsonl").read_text().splitlines()) == len(log)
+    from sparsewalk.config.schema import resume_changeable
+
+    assert resume_changeable("train.teacher_mix") and resume_changeable("train.teacher_mix_iterations")  # DAgger's mix
     # settings that a saved state or a tensor shape depends on can't be named
     with pytest.raises(SystemExit):  # refused while parsing the flags
         main([*base, "--train.resume-changes", "ppo.actor_hidden"])

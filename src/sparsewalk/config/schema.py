@@ -712,7 +712,7 @@ class ModelConfig:
 
 RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "ppo.epochs",
                      "ppo.minibatches", "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl",
-                     "ppo.max_grad_norm")
+                     "ppo.max_grad_norm", "train.teacher_mix", "train.teacher_mix_iterations")
 """What ``--train.resume-changes`` may name: settings read afresh at every step or update. A new
 ``env.curriculum.variants`` builds the terrain pool anew with that many tiles per cell: every env's episode
 restarts on one of them, and the curriculum (each env's level on each type, the failure counts) carries over
