@@ -147,8 +147,13 @@ class MujocoWarpBackend:
             self._geom_key, self._geom_sel = key, torch.as_tensor(key, dtype=torch.long, device=self._qpos.device)
         ids = env_ids.to(self._qpos.device)
         xpos = self.wp.to_torch(self.dw.geom_xpos)[ids][:, self._geom_sel]
-        xmat = self.wp.to_torch(self.dw.geom_xmat)[ids][:, self._geom_sel]
-        return xpos, xmat.reshape(len(ids), len(key), 3, 3)
+        if hasattr(self.dw, "geom_xmat"):  # mujoco-warp < 4.1
+            xmat = self.wp.to_torch(self.dw.geom_xmat)[ids][:, self._geom_sel].reshape(len(ids), len(key), 3, 3)
+        else:  # mujoco-warp 4.1 keeps the geom orientations as quaternions (w, x, y, z)
+            from sparsewalk.sensors.depth import quat_to_mat
+
+            xmat = quat_to_mat(self.wp.to_torch(self.dw.geom_xquat)[ids][:, self._geom_sel])
+        return xpos, xmat
 
     def set_state(self, env_ids: torch.Tensor, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
         ids = env_ids.to(self._qpos.device)
