@@ -155,10 +155,12 @@ class LocomotionEnv:
             from sparsewalk.terrain.curriculum import TerrainCurriculum
 
             self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, self.terrain_mode, ec.level, self.gen)
-            if self.cells is not None:
-                per, V = n // len(self.cells), ec.curriculum.variants
+            if self.cells is not None:  # env i: cell i // per, that cell's tiles in turn
+                cur, per = self.curriculum, n // len(self.cells)
                 j = torch.arange(n)
-                self.curriculum.pin((j // per) * V + (j % per) % V)  # the pool holds the cells in order
+                types = torch.tensor([cur.type_ids[t] for t, _ in self.cells])[j // per]
+                levels = torch.tensor([lv for _, lv in self.cells])[j // per]
+                cur.pin(cur.table[types, levels, (j % per) % ec.curriculum.variants])
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
                                          ec.terrain_cfg.tile_width)
         self.soft = torch.zeros(n, dtype=torch.bool)

@@ -157,13 +157,13 @@ def _row(out: dict, m: torch.Tensor, terrain: str, level: int, vx: float, seed: 
     length = out["end"][m] - start
     traversal = torch.where(success, torch.ones(n), (out["best"][m] / length).clamp(0, 1))
     per_tile = {}
-    V = ecfg.env.curriculum.variants  # a cell's tiles are V consecutive pool indices: report them as 0..V-1
     for t in tile_of_robot.unique().tolist():
         k = tile_of_robot == t
-        per_tile[int(t) % V] = {"robots": int(k.sum()), "success_rate": float(success[k].float().mean()),
-                            "pit_depth": float(pool.layouts[int(t)].pit_depth)}
+        v = pool.index[int(t)].variant  # the tile's number within its cell, as in a one-cell pool
+        per_tile[v] = {"robots": int(k.sum()), "success_rate": float(success[k].float().mean()),
+                       "pit_depth": float(pool.layouts[int(t)].pit_depth)}
         if mae_count[k].sum() > 0:
-            per_tile[int(t) % V]["mae_cm"] = 100.0 * float(mae_sum[k].sum() / mae_count[k].sum())
+            per_tile[v]["mae_cm"] = 100.0 * float(mae_sum[k].sum() / mae_count[k].sum())
     total_td = float(out["touchdowns"][m].sum())
     return {
         "terrain": terrain, "level": level, "robots": n, "tiles": len(per_tile), "vx": vx, "seed": seed,

@@ -86,16 +86,11 @@ class TerrainCurriculum:
         at (after its promotion or demotion), a ring; -1 where empty. ``arrival_level='peers'`` draws from it."""
         self.recent_next = torch.zeros(len(pool.types), dtype=torch.long)
         P = int(table.max()) + 1
+        cell_of = (table >= 0).nonzero()  # (P, 3): the (type, level, variant) of every tile in the lookup
         self.tile_type = torch.full((P,), -1, dtype=torch.long)
-        """(P,): the type of each pool tile."""
-        for name, per_level in pool.cell.items():
-            for ids in per_level.values():
-                self.tile_type[torch.tensor(ids)] = t[name]
         self.tile_level = torch.full((P,), -1, dtype=torch.long)
-        """(P,): the level of each pool tile."""
-        for per_level in pool.cell.values():
-            for lv, ids in per_level.items():
-                self.tile_level[torch.tensor(ids)] = lv
+        """(P,): the type and the level of each pool tile (the inverse of ``table``)."""
+        self.tile_type[table[table >= 0]], self.tile_level[table[table >= 0]] = cell_of[:, 0], cell_of[:, 1]
         self.pinned: torch.Tensor | None = None
         """(N,) pool indices: every episode of env i plays tile ``pinned[i]`` (:meth:`pin`), or None."""
         self.tile = torch.full((n,), -1, dtype=torch.long)

@@ -165,11 +165,11 @@ class Trainer:
         """``--train.init-curriculum``: the terrain curriculum of the run that wrote ``src``."""
         cur = self.env.curriculum
         saved = src.get("curriculum")
-        if cur is None or saved is None:
-            raise ckpt.CheckpointError(
-                f"--train.init-curriculum: {path} holds no terrain curriculum (a policy.pt written before it did, "
-                f"or a run on flat ground)" if cur is not None else
-                "--train.init-curriculum needs a terrain: this run has none (--env.terrain flat)")
+        if cur is None:
+            raise ckpt.CheckpointError("--train.init-curriculum needs a terrain: this run has none (--env.terrain flat)")
+        if saved is None:
+            raise ckpt.CheckpointError(f"--train.init-curriculum: {path} holds no terrain curriculum (a policy.pt "
+                                       f"written before it did, or a run on flat ground)")
         if saved["level"].shape[0] != self.env.num_envs:
             raise ckpt.CheckpointError(
                 f"--train.init-curriculum: {path} holds the curriculum of {saved['level'].shape[0]} envs, this run "
