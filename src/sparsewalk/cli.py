@@ -17,7 +17,7 @@ import tyro
 from sparsewalk.experiments import SUITE as SUITE_NAMES
 from sparsewalk.config import PRESETS, Config, ConfigError, get_preset
 
-USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export,average,deploy,sim2sim,experiment,report} [OPTIONS]
+USAGE = """usage: sparsewalk {train,eval,play,bench,terrain,info,export,average,deploy,sim2sim,experiment,report,pretrain} [OPTIONS]
 
 Teach a Lite3 quadruped to walk over sparse footholds with PPO in MuJoCo.
 
@@ -36,6 +36,7 @@ commands:
               compare training recipes of the teacher at one budget; `experiment referee`: our PPO against
               rsl-rl-lib's on one preset, seed and budget (all resumable)
   report  a Markdown report with figures from evaluated runs
+  pretrain  record teacher rollouts with the depth camera and train the student's terrain reconstructor on them
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
 
@@ -167,6 +168,45 @@ class ExportCommand:
     """Path of a checkpoint written by `sparsewalk train`."""
     out: str = "policy.onnx"
     """Output .onnx file."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class PretrainCommand:
+    """Supervised pre-training of the depth student's terrain reconstructor (T-RCr) on recorded teacher rollouts
+    (docs/model.md): an hmap_gt teacher walks every (type, level) cell with the student's depth camera on, once;
+    T-RCr then trains on the recording for many epochs with no physics. The rest of the student is unchanged.
+    Continue online with `sparsewalk train --train.init-from OUT` (and --train.teacher for distillation)."""
+
+    teacher: str
+    """The hmap_gt teacher that walks the recording (a checkpoint over the ground-truth maps)."""
+    student: str = ""
+    """The student whose T-RCr is trained (a checkpoint of a depth preset); empty: a new --preset student."""
+    preset: str = "proposed_campaign"
+    """The preset of a new student (without --student); its env and camera are the recording's."""
+    out: str = "policy_pretrained.pt"
+    """The slim policy written (atomically), and beside it OUT.json with the settings and every epoch's losses."""
+    recording: str = ""
+    """A recording file: read when it exists, else recorded and written there (empty: not kept)."""
+    levels: str = "0,1,2,3,4,5,6,7,8,9"
+    """Comma-separated levels recorded, of every sparse type (five, stones at two randomness settings)."""
+    envs: int = 500
+    """Robots recorded at once, split evenly over the (type, level) cells (a multiple of their number)."""
+    steps: int = 400
+    """Control steps recorded per robot (50 Hz; episodes that end restart on the same tile)."""
+    tiles: int = 4
+    """Tiles per cell."""
+    noise: float = 0.0
+    """Std of the Gaussian noise added to the teacher's actions."""
+    seed: int = 7
+    """Seeds the tiles, the robots and the training order (the eval's tiles are seed 1: keep away from it)."""
+    epochs: int = 10
+    batch_envs: int = 32
+    """Env time lines per minibatch."""
+    chunk: int = 24
+    """Steps of truncated BPTT per optimiser step (the rollout length of online training)."""
+    lr: float = 1e-3
+    threads: int = 0
+    """torch threads (0: torch's default)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -758,6 +798,30 @@ def _average(argv: list[str]) -> int:
     return 0
 
 
+def _pretrain(argv: list[str]) -> int:
+    cmd = tyro.cli(PretrainCommand, args=argv, prog="sparsewalk pretrain")
+    import torch
+
+    from sparsewalk.train.pretrain import run_pretrain
+
+    for name in ("envs", "steps", "tiles", "epochs", "batch_envs", "chunk"):
+        if getattr(cmd, name) < 1:
+            raise ConfigError(f"invalid value --{name.replace('_', '-')}={getattr(cmd, name)}: allowed an integer >= 1")
+    if cmd.noise < 0 or cmd.lr <= 0 or cmd.threads < 0:
+        raise ConfigError(f"invalid pretrain option (--noise {cmd.noise}, --lr {cmd.lr}, --threads {cmd.threads}): "
+                          "allowed --noise >= 0, --lr > 0, --threads >= 0")
+    if cmd.threads:
+        torch.set_num_threads(cmd.threads)
+    info = run_pretrain(teacher=cmd.teacher, student=cmd.student, preset=cmd.preset, out=cmd.out,
+                        recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps, tiles=cmd.tiles, noise=cmd.noise,
+                        seed=cmd.seed, epochs=cmd.epochs, batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr)
+    last = info["rows"][-1]
+    print(f"wrote {cmd.out} ({info['recorded_env_steps']:,} env steps recorded, {cmd.epochs} epochs)")
+    if "val_mae" in last:
+        print(f"val_mae_cm={100 * last['val_mae']:.2f}")
+    return 0
+
+
 def _export(argv: list[str]) -> int:
     cmd = tyro.cli(ExportCommand, args=argv, prog="sparsewalk export")
     if Path(cmd.out).suffix.lower() != ".onnx":
@@ -1092,7 +1156,7 @@ def _info(argv: list[str]) -> int:
 
 COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "terrain": _terrain, "info": _info,
             "export": _export, "average": _average, "deploy": _deploy, "sim2sim": _sim2sim, "experiment": _experiment,
-            "report": _report}
+            "report": _report, "pretrain": _pretrain}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,118 @@
+"""Supervised pre-training of T-RCr on recorded teacher rollouts (`sparsewalk pretrain`)."""
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from sparsewalk.config import ConfigError, get_preset
+
+
+@pytest.fixture
+def small(tmp_path):
+    """A proposed_campaign student config with small networks, a tiny hmap_gt teacher beside it, and a recording
+    of 5 robots (one per sparse type at level 0) over 30 steps."""
+    from sparsewalk.algo.actor_critic import ActorCritic
+    from sparsewalk.env.observations import obs_dims
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.pretrain import record_teacher_rollouts
+
+    t = get_preset("hmap_gt")
+    t = dataclasses.replace(t, ppo=dataclasses.replace(t.ppo, actor_hidden=(32,), critic_hidden=(32,)))
+    a, c = obs_dims(t.env)
+    torch.manual_seed(3)
+    teacher = ActorCritic(a, c, 12, (32,), (32,), 0.5, True)
+    with torch.no_grad():
+        teacher.actor[-1].weight.mul_(0.01)  # near the default pose: the robots stand
+    path = tmp_path / "teacher.pt"
+    ckpt.save(path, {"config": t.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0,
+                     "policy": teacher.state_dict()})
+    s = get_preset("proposed_campaign")
+    s = dataclasses.replace(s, sim=dataclasses.replace(s.sim, nthread=1),
+                            ppo=dataclasses.replace(s.ppo, actor_hidden=(32,), critic_hidden=(32,)))
+    rec = record_teacher_rollouts(str(path), s, envs=5, steps=30, tiles=1, levels=(0,), seed=5, progress=False)
+    return {"teacher": path, "cfg": s, "rec": rec, "dir": tmp_path}
+
+
+def test_the_recording_keeps_each_depth_pair_once_and_the_targets_of_every_step(small):
+    rec = small["rec"]
+    assert rec.history.shape == (30, 5, 450) and rec.hb.shape == (30, 5, 33, 17) and rec.dones.shape == (30, 5)
+    assert [t for t, _ in rec.cells] == ["stepping_stones_low", "stepping_stones_high", "balance_beams",
+                                         "stepping_beams", "gaps"] and rec.cell.tolist() == [0, 1, 2, 3, 4]
+    # the camera runs at 10 Hz against the 50 Hz control: about one new pair in five steps, each stored once
+    assert 5 <= len(rec.frames) <= 30 * 5 // 3
+    assert rec.frame.min() >= 0 and rec.frame.max() == len(rec.frames) - 1
+    changes = (rec.frame[1:] != rec.frame[:-1]).sum().item()
+    assert changes + 5 == len(rec.frames)  # every stored pair is some step's, from the first step on
+    assert torch.isfinite(rec.hb.float()).all() and rec.hb.float().abs().max() > 0.05  # the pits are in the maps
+
+
+def test_the_batched_replay_equals_the_reconstructors_step_by_step_forward(small):
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train.pretrain import _replay
+
+    rec = small["rec"]
+    rec.dones[10, 2] = True  # an episode end inside the chunk: both must restart that env's states
+    torch.manual_seed(0)
+    pol = PaperPolicy.from_config(small["cfg"])
+    envs = torch.tensor([0, 2, 4])
+    with torch.no_grad():
+        rough, refined, _, _ = _replay(pol, rec, envs, 0, 20, torch.zeros(3, 128), torch.zeros(3, 128))
+        hp, h = torch.zeros(3, 128), torch.zeros(3, 128)
+        for t in range(20):
+            zp, hp = pol.estimator.encode_prop(pol.prop_norm(rec.history[t, envs].float()), hp)
+            r, f, h = pol.trcr(rec.frames[rec.frame[t, envs]].float(), zp, h)
+            torch.testing.assert_close(rough[t], r, atol=1e-5, rtol=1e-4)
+            torch.testing.assert_close(refined[t], f, atol=1e-5, rtol=1e-4)
+            keep = (~rec.dones[t, envs]).float()[:, None]
+            hp, h = hp * keep, h * keep
+
+
+def test_pretraining_fits_the_recording_and_trains_only_the_reconstructor(small):
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train.pretrain import pretrain_reconstructor
+
+    torch.manual_seed(0)
+    pol = PaperPolicy.from_config(small["cfg"])
+    before = {n: p.detach().clone() for n, p in pol.named_parameters()}
+    rows = pretrain_reconstructor(pol, small["rec"], epochs=6, batch_envs=4, chunk=10, lr=3e-3, val_share=0.0,
+                                  progress=False)
+    assert len(rows) == 6 and "val_mae" not in rows[0]
+    assert rows[-1]["train_rough_mse"] < 0.5 * rows[0]["train_rough_mse"]
+    for n, p in pol.named_parameters():
+        assert torch.equal(p, before[n]) != n.startswith("trcr."), n
+    with pytest.raises(ConfigError, match="allowed"):
+        pretrain_reconstructor(pol, small["rec"], epochs=0)
+
+
+def test_pretrain_command_writes_a_policy_that_warm_starts_a_student_and_reuses_its_recording(small, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.eval.policy_io import load_policy
+
+    d = small["dir"]
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--levels", "0", "--envs", "10", "--steps", "12",
+            "--tiles", "1", "--epochs", "2", "--batch-envs", "2", "--recording", str(d / "rec.pt"),
+            "--out", str(d / "p.pt"), "--seed", "5"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "recorded 120 env steps" in out and float(out.strip().splitlines()[-1].split("=")[1]) > 0
+    pol, cfg, payload = load_policy(d / "p.pt")
+    assert cfg.preset == "proposed_campaign" and payload["pretrain"]["recorded_env_steps"] == 120
+    assert payload["pretrain"]["epochs_done"] == 2  # written after every epoch
+    info = json.loads((d / "p.json").read_text())
+    assert len(info["rows"]) == 2 and info["levels"] == [0]
+    # a student of that policy: its T-RCr trained, the rest as written (the teacher's critic and normaliser)
+    assert main(args[:-4] + ["--student", str(d / "p.pt"), "--out", str(d / "q.pt"), "--epochs", "1"]) == 0
+    assert "recording " + str(d / "rec.pt") in capsys.readouterr().out
+    q, _, _ = load_policy(d / "q.pt")
+    torch.testing.assert_close(q.critic[0].weight, pol.critic[0].weight)
+    assert not torch.equal(q.trcr.rough[0].weight, pol.trcr.rough[0].weight)
+    # bad input
+    bad = ["pretrain", "--teacher", str(small["teacher"]), "--levels", "0", "--envs", "7", "--out", str(d / "r.pt")]
+    assert main(bad) == 2
+    assert "multiple of the 5" in capsys.readouterr().err
+    assert main(["pretrain", "--teacher", str(small["teacher"]), "--preset", "hmap_gt", "--out", str(d / "r.pt")]) == 2
+    assert "no terrain reconstructor" in capsys.readouterr().err
+    assert main(["pretrain", "--teacher", str(small["teacher"]), "--out", str(d / "r.onnx")]) == 2
+    assert "ending in .pt" in capsys.readouterr().err
