@@ -3,7 +3,8 @@
 # paper's model (preset proposed_campaign) from the campaign teacher (checkpoints/campaign/teacher/policy.pt,
 # read afresh at every start, so a resumed student follows the teacher committed last).
 #   - RUN_DIR has a checkpoint: resume it exactly;
-#   - it has none and checkpoints/campaign/student/policy.pt exists: warm-start from that slim policy;
+#   - it has none and WARM (default checkpoints/campaign/student/policy.pt) exists: warm-start from that slim
+#     policy, for example one whose T-RCr `sparsewalk pretrain` trained (docs/model.md);
 #   - neither: start the distillation afresh.
 # One PPO epoch per update (--ppo.epochs 1, as rsl_rl's Distillation): 3.5x the env steps/s of 5 epochs on the
 # 2-core host (docs/model.md). The teacher acts in a share of the steps that goes 0.5 -> 0.2 over 200 iterations
@@ -14,10 +15,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/student18}
+RUN_DIR=${RUN_DIR:-$HOME/campaign/student19}
+WARM=${WARM:-checkpoints/campaign/student/policy.pt}
 RECIPE=(--preset proposed_campaign --train.teacher checkpoints/campaign/teacher/policy.pt --ppo.epochs 1
         --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35 --env.curriculum.revisit-focus 0.75
         --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16 --env.curriculum.class-weights 0.7 0.15 0.15
         --env.curriculum.arrival-level peers --train.save-interval 10
         --train.teacher-mix 0.5 0.2 --train.teacher-mix-iterations 200)
-campaign_train "$RUN_DIR" checkpoints/campaign/student/policy.pt "${RECIPE[@]}" "$@"
+campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"
