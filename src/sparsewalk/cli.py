@@ -600,8 +600,9 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
         raise ConfigError("invalid crossing eval option: --robots and --tiles must be >= 1")
     if not (cmd.level == -1 or 0 <= cmd.level <= 9):
         raise ConfigError(f"invalid value --level={cmd.level}: allowed 0-9, or -1 for every level")
-    sparse = ["stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps"]
-    types = sparse if cmd.terrain == "all" else [resolve_type(cmd.terrain)]
+    from sparsewalk.config import SWEEP_TYPES
+
+    types = list(SWEEP_TYPES) if cmd.terrain == "all" else [resolve_type(cmd.terrain)]
     levels = list(range(10)) if cmd.level == -1 else [cmd.level]
     try:
         act = deterministic_actor(policy, gt_map=cmd.gt_map)
@@ -813,8 +814,9 @@ def _pretrain(argv: list[str]) -> int:
     if cmd.threads:
         torch.set_num_threads(cmd.threads)
     info = run_pretrain(teacher=cmd.teacher, student=cmd.student, preset=cmd.preset, out=cmd.out,
-                        recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps, tiles=cmd.tiles, noise=cmd.noise,
-                        seed=cmd.seed, epochs=cmd.epochs, batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr)
+                        recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
+                        tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, epochs=cmd.epochs,
+                        batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr)
     last = info["rows"][-1]
     print(f"wrote {cmd.out} ({info['recorded_env_steps']:,} env steps recorded, {cmd.epochs} epochs)")
     if "val_mae" in last:

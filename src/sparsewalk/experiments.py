@@ -18,13 +18,13 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from sparsewalk.config import ConfigError, get_preset
+from sparsewalk.config import SWEEP_TYPES, ConfigError, get_preset
 from sparsewalk.config.presets import CAMPAIGN_ADAPTIVE_TYPES, campaign_teacher_settings
 
 SUITE = ("proposed", "hmap_gt", "no_adasmpl", "no_ftedge", "no_terprog", "no_trcr", "no_prop", "no_gru",
          "no_refine", "no_hf")
 """The paper's proposed method and its nine comparisons (Sec. III-B, Appendix C)."""
-SPARSE = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps")
+SPARSE = SWEEP_TYPES
 PAPER_ROBOTS, PAPER_TILES = 500, 10
 
 

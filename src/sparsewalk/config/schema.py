@@ -194,6 +194,9 @@ class RewardConfig:
 
 
 TERRAIN_TYPES = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps", "flat")
+SWEEP_TYPES = tuple(t for t in TERRAIN_TYPES if t != "flat")
+"""The sparse types a crossing sweep (`--terrain all`) and a T-RCr recording cover: stones at two randomness
+settings, balance beams, stepping beams, gaps."""
 """Tile types: stepping stones with lower and higher randomness, balance beams, stepping beams, gaps, flat."""
 NUM_LEVELS = 10
 

@@ -145,7 +145,7 @@ class LocomotionEnv:
         self.num_actions = 12
 
         # The curricula and height lookups of the terrain pool, or a plain floor.
-        self.curriculum = self.sampler = None
+        self.curriculum = self.sampler = self.cell_of_env = None
         self.tile = torch.zeros(n, dtype=torch.long)
         self.spawn_xy = torch.zeros(n, 2)
         self.on_track = torch.zeros(n, dtype=torch.bool)
@@ -158,8 +158,9 @@ class LocomotionEnv:
             if self.cells is not None:  # env i: cell i // per, that cell's tiles in turn
                 cur, per = self.curriculum, n // len(self.cells)
                 j = torch.arange(n)
-                types = torch.tensor([cur.type_ids[t] for t, _ in self.cells])[j // per]
-                levels = torch.tensor([lv for _, lv in self.cells])[j // per]
+                self.cell_of_env = j // per  # (N,) each env's index in ``cells`` (None without cells)
+                types = torch.tensor([cur.type_ids[t] for t, _ in self.cells])[self.cell_of_env]
+                levels = torch.tensor([lv for _, lv in self.cells])[self.cell_of_env]
                 cur.pin(cur.table[types, levels, (j % per) % ec.curriculum.variants])
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
                                          ec.terrain_cfg.tile_width)

@@ -88,8 +88,7 @@ def evaluate_sweep(act, cfg: Config, cells: list[tuple[str, int]], *, robots: in
     env = LocomotionEnv(ecfg, seed=seed, cells=cells)
     out = _cross(act, env, f"eval sweep of {len(cells)} cells", progress)
     env.close()
-    cell = torch.arange(env.num_envs) // robots
-    return [_row(out, cell == c, t, lv, vx, seed, ecfg) for c, (t, lv) in enumerate(env.cells)]
+    return [_row(out, env.cell_of_env == c, t, lv, vx, seed, ecfg) for c, (t, lv) in enumerate(env.cells)]
 
 
 @torch.no_grad()

@@ -119,14 +119,21 @@ class TerrainReconstructor(nn.Module):
         self.rough = mlp(HIDDEN, (128, 256), HB)
         self.refine = UNetRefine(cfg.unet_channels) if self.use_refine else None
 
+    def encode(self, features: torch.Tensor, z_prop: torch.Tensor, h: torch.Tensor):
+        """One step of the memory: CNN(d) features (B, F) and z^prop (B, 128) -> (z^depth (B, 128), h')."""
+        if self.use_prop:
+            features = torch.cat([nn.functional.elu(self.prop_mlp(z_prop)), features], -1)
+        return self.memory(features, h)
+
+    def decode(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """z^depth (B, 128) -> (H^rough, H^refined) (B, 33, 17); no state, so any batch of steps at once."""
+        rough = self.rough(z).view(-1, *BODY_SHAPE)
+        return rough, self.refine(rough) if self.use_refine else rough
+
     def forward(self, depth: torch.Tensor, z_prop: torch.Tensor, h: torch.Tensor,
                 depth_features: torch.Tensor | None = None):
-        f = self.cnn(depth) if depth_features is None else depth_features
-        if self.use_prop:
-            f = torch.cat([nn.functional.elu(self.prop_mlp(z_prop)), f], -1)
-        z, h = self.memory(f, h)
-        rough = self.rough(z).view(-1, *BODY_SHAPE)
-        refined = self.refine(rough) if self.use_refine else rough
+        z, h = self.encode(self.cnn(depth) if depth_features is None else depth_features, z_prop, h)
+        rough, refined = self.decode(z)
         return rough, refined, h
 
 

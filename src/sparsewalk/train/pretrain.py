@@ -22,10 +22,8 @@ from dataclasses import dataclass
 import torch
 from tqdm import tqdm
 
-from sparsewalk.config import TERRAIN_TYPES, Config, ConfigError
-
-SPARSE_TYPES = tuple(t for t in TERRAIN_TYPES if t != "flat")
-"""The recorded types: the four sparse ones (stones at two randomness settings)."""
+from sparsewalk.config import SWEEP_TYPES, Config, ConfigError
+from sparsewalk.models.paper import HIDDEN
 from sparsewalk.sensors.heightmap import BODY_SHAPE
 
 
@@ -82,12 +80,11 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     the eval's (1) so that the sweep stays on unseen tiles."""
     from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
     from sparsewalk.env.env import LocomotionEnv
-
-    cells = [(t, lv) for t in SPARSE_TYPES for lv in levels]
-    if envs % len(cells):
-        raise ConfigError(f"--envs {envs}: allowed a multiple of the {len(cells)} (type, level) cells")
     from sparsewalk.train.trainer import load_teacher
 
+    cells = [(t, lv) for t in SWEEP_TYPES for lv in levels]
+    if envs % len(cells):
+        raise ConfigError(f"--envs {envs}: allowed a multiple of the {len(cells)} (type, level) cells")
     rcfg = record_config(cfg, envs, tiles)
     env = LocomotionEnv(rcfg, seed=seed, cells=cells)
     teacher = load_teacher(dataclasses.replace(rcfg, train=dataclasses.replace(rcfg.train, teacher=teacher_path)),
@@ -120,16 +117,15 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
         dones[t] = res.terminated | res.truncated
         obs = res.obs
     env.close()
-    cell = torch.arange(n) // (n // len(cells))
-    return Recording(history, hb, dones, frame, torch.cat(frames), cell, env.cells)
+    return Recording(history, hb, dones, frame, torch.cat(frames), env.cell_of_env.clone(), env.cells)
 
 
 def _replay(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, h_prop: torch.Tensor,
             h: torch.Tensor):
     """T-RCr over steps [t0, t1) of ``envs`` from the states (h_prop, h): (rough, refined) (T', B, 33, 17) and
     the states after t1 - 1 (z^prop without gradient: the proprioception encoder is not trained here). The same
-    maths as :meth:`TerrainReconstructor.forward` step by step, with the depth CNN, the rough decoder and the
-    U-Net batched over all T' x B samples outside the recurrent loop."""
+    maths as :meth:`TerrainReconstructor.forward` step by step, with the depth CNN and the decoders
+    (:meth:`TerrainReconstructor.decode`) batched over all T' x B samples outside the recurrent loop."""
     trcr = policy.trcr
     idx = rec.frame[t0:t1, envs]
     uniq, inv = torch.unique(idx, return_inverse=True)
@@ -139,15 +135,11 @@ def _replay(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, h_prop
         keep = (~rec.dones[t, envs]).float()[:, None]
         with torch.no_grad():
             z_prop, h_prop = policy.estimator.encode_prop(policy.prop_norm(rec.history[t, envs].float()), h_prop)
-        f = feats[i]
-        if trcr.use_prop:
-            f = torch.cat([torch.nn.functional.elu(trcr.prop_mlp(z_prop)), f], -1)
-        z, h = trcr.memory(f, h)
+        z, h = trcr.encode(feats[i], z_prop, h)
         z_all.append(z)
         h_prop, h = h_prop * keep, h * keep
     Tn, B = idx.shape
-    rough = trcr.rough(torch.cat(z_all)).view(-1, *BODY_SHAPE)
-    refined = trcr.refine(rough) if trcr.use_refine else rough
+    rough, refined = trcr.decode(torch.cat(z_all))
     return rough.view(Tn, B, *BODY_SHAPE), refined.view(Tn, B, *BODY_SHAPE), h_prop, h
 
 
@@ -187,8 +179,7 @@ def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_en
         bar = tqdm(total=len(groups) * math.ceil(T / chunk), desc=f"pretrain T-RCr epoch {epoch}/{epochs}",
                    unit="step", disable=not progress, leave=False)
         for envs in groups:
-            h_prop = torch.zeros(len(envs), policy.initial_state(1)["prop"].shape[-1])
-            h = torch.zeros_like(h_prop)
+            h_prop, h = torch.zeros(len(envs), HIDDEN), torch.zeros(len(envs), HIDDEN)
             for t0 in range(0, T, chunk):
                 t1 = min(T, t0 + chunk)
                 rough, refined, h_prop, h = _replay(policy, rec, envs, t0, t1, h_prop, h)
@@ -226,8 +217,7 @@ def evaluate_reconstructor(policy, rec: Recording, envs: torch.Tensor, chunk: in
     policy.trcr.eval()
     T = rec.dones.shape[0]
     err = torch.zeros(len(envs), dtype=torch.float64)
-    h_prop = torch.zeros(len(envs), policy.initial_state(1)["prop"].shape[-1])
-    h = torch.zeros_like(h_prop)
+    h_prop, h = torch.zeros(len(envs), HIDDEN), torch.zeros(len(envs), HIDDEN)
     for t0 in range(0, T, chunk):
         t1 = min(T, t0 + chunk)
         _, refined, h_prop, h = _replay(policy, rec, envs, t0, t1, h_prop, h)
@@ -241,8 +231,8 @@ def evaluate_reconstructor(policy, rec: Recording, envs: torch.Tensor, chunk: in
 
 
 def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_campaign", out: str,
-                 recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500, steps: int = 400, tiles: int = 4, noise: float = 0.0,
-                 seed: int = 7, epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3,
+                 recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500,
+                 steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3,
                  progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), its T-RCr trained on a recording (``recording`` when that file
