@@ -116,3 +116,72 @@ def test_pretrain_command_writes_a_policy_that_warm_starts_a_student_and_reuses_
     assert "no terrain reconstructor" in capsys.readouterr().err
     assert main(["pretrain", "--teacher", str(small["teacher"]), "--out", str(d / "r.onnx")]) == 2
     assert "ending in .pt" in capsys.readouterr().err
+
+
+def test_the_recording_keeps_the_teachers_actions_and_the_estimators_targets(small):
+    from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
+    from sparsewalk.eval.policy_io import load_policy
+
+    rec = small["rec"]
+    assert rec.has_student_targets and rec.critic.shape == (30, 5, 713) and rec.foot.shape == (30, 5, 100)
+    teacher = load_policy(small["teacher"])[0]
+    crit = rec.critic.float()
+    want = teacher.action_mean(teacher_input(rec.history.float(), crit))
+    torch.testing.assert_close(rec.teacher_mu.float(), want, atol=2e-3, rtol=2e-3)
+    tg = targets_from_critic(crit)
+    torch.testing.assert_close(tg["hb"], rec.hb.float())
+    torch.testing.assert_close(tg["hf"], rec.foot.float())  # foot_target 'heightmap': H^f itself
+    # o_t+1: the next step's o_t within an episode (at an episode end, the final observation instead)
+    live = ~rec.dones[:-1]
+    assert live.sum() > 100
+    torch.testing.assert_close(rec.next_obs[:-1][live].float(), crit[1:, :, :45][live])
+
+
+def test_offline_distillation_trains_every_block_but_the_critic_towards_the_teachers_actions(small):
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train.pretrain import evaluate_student, pretrain_student
+
+    torch.manual_seed(0)
+    rec, cfg = small["rec"], small["cfg"]
+    pol = PaperPolicy.from_config(cfg)
+    before = {n: p.detach().clone() for n, p in pol.named_parameters()}
+    start = evaluate_student(pol, rec, cfg, torch.arange(5))
+    rows = pretrain_student(pol, rec, cfg, epochs=8, batch_envs=5, chunk=10, lr=3e-3, lr_decay=0.2, val_share=0.0,
+                            gt_share=0.5, progress=False)
+    assert len(rows) == 8 and "val_action_mse" not in rows[0]
+    assert rows[-1]["lr"] == pytest.approx(0.2 * 3e-3)  # the cosine ends at lr_decay x lr
+    assert rows[-1]["train_action_mse"] < 0.5 * rows[0]["train_action_mse"]
+    end = evaluate_student(pol, rec, cfg, torch.arange(5))
+    assert end["val_action_mse"] < 0.5 * start["val_action_mse"] and end["val_mae"] < start["val_mae"]
+    assert set(end["val_action_mse_cells"]) == {f"{t} L0" for t, _ in rec.cells}
+    for n, p in pol.named_parameters():
+        assert torch.equal(p, before[n]) == n.startswith(("critic", "log_std")), n
+    # a recording from before session 20 (no teacher actions) is refused, and still loads for the T-RCr stage
+    from sparsewalk.train.pretrain import Recording
+
+    old = {k: v for k, v in rec.state_dict().items() if k not in Recording.STUDENT_FIELDS}
+    old_rec = Recording.from_state_dict(old)
+    assert not old_rec.has_student_targets
+    with pytest.raises(ConfigError, match="record anew"):
+        pretrain_student(pol, old_rec, cfg, epochs=1, progress=False)
+    with pytest.raises(ConfigError, match="allowed 0 <= gt_share"):
+        pretrain_student(pol, rec, cfg, epochs=1, gt_share=1.5, progress=False)
+
+
+def test_pretrain_command_stage_student_and_its_bad_input(small, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.eval.policy_io import load_policy
+
+    d = small["dir"]
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--levels", "0", "--envs", "10", "--steps", "12",
+            "--tiles", "1", "--epochs", "1", "--batch-envs", "4", "--out", str(d / "s.pt"), "--seed", "5",
+            "--stage", "student"]
+    assert main(args) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("val_mae_cm=") and "val_action_mse=" in last
+    pol, _, payload = load_policy(d / "s.pt")
+    assert payload["pretrain"]["stage"] == "student" and payload["pretrain"]["gt_share"] == 0.3
+    assert main(args[:-1] + ["bogus"]) == 2
+    assert "unknown stage 'bogus': allowed reconstructor, student" in capsys.readouterr().err
+    assert main(args + ["--lr-decay", "0"]) == 2
+    assert "0 < --lr-decay <= 1" in capsys.readouterr().err

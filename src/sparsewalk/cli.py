@@ -36,7 +36,7 @@ commands:
               compare training recipes of the teacher at one budget; `experiment referee`: our PPO against
               rsl-rl-lib's on one preset, seed and budget (all resumable)
   report  a Markdown report with figures from evaluated runs
-  pretrain  record teacher rollouts with the depth camera and train the student's terrain reconstructor on them
+  pretrain  record teacher rollouts with the depth camera and train the student on them offline (T-RCr, or all)
 
 `sparsewalk COMMAND --help` documents every option. Presets: """ + ", ".join(sorted(PRESETS))
 
@@ -174,8 +174,9 @@ class ExportCommand:
 class PretrainCommand:
     """Supervised pre-training of the depth student's terrain reconstructor (T-RCr) on recorded teacher rollouts
     (docs/model.md): an hmap_gt teacher walks every (type, level) cell with the student's depth camera on, once;
-    T-RCr then trains on the recording for many epochs with no physics. The rest of the student is unchanged.
-    Continue online with `sparsewalk train --train.init-from OUT` (and --train.teacher for distillation)."""
+    T-RCr (``--stage reconstructor``) or the whole student but its critic (``--stage student``: the offline
+    distillation, on the teacher's recorded actions) then trains on the recording for many epochs with no
+    physics. Continue online with `sparsewalk train --train.init-from OUT` (and --train.teacher for distillation)."""
 
     teacher: str
     """The hmap_gt teacher that walks the recording (a checkpoint over the ground-truth maps)."""
@@ -199,12 +200,21 @@ class PretrainCommand:
     """Std of the Gaussian noise added to the teacher's actions."""
     seed: int = 7
     """Seeds the tiles, the robots and the training order (the eval's tiles are seed 1: keep away from it)."""
+    stage: str = "reconstructor"
+    """What trains: 'reconstructor' (T-RCr alone, on its map losses) or 'student' (every block but the critic:
+    T-RCr, the estimator and the actor, on the online distillation's losses with the teacher's recorded actions;
+    needs a recording written since session 20)."""
+    gt_share: float = 0.3
+    """--stage student: share of the env time lines whose estimator sees the ground-truth H^b (AdaSmpl's switch)."""
     epochs: int = 10
     batch_envs: int = 32
     """Env time lines per minibatch."""
     chunk: int = 24
     """Steps of truncated BPTT per optimiser step (the rollout length of online training)."""
     lr: float = 1e-3
+    lr_decay: float = 0.1
+    """The learning rate falls along a cosine from --lr to this fraction of it by the last step (1: constant, as
+    in session 19)."""
     threads: int = 0
     """torch threads (0: torch's default)."""
 
@@ -808,19 +818,22 @@ def _pretrain(argv: list[str]) -> int:
     for name in ("envs", "steps", "tiles", "epochs", "batch_envs", "chunk"):
         if getattr(cmd, name) < 1:
             raise ConfigError(f"invalid value --{name.replace('_', '-')}={getattr(cmd, name)}: allowed an integer >= 1")
-    if cmd.noise < 0 or cmd.lr <= 0 or cmd.threads < 0:
-        raise ConfigError(f"invalid pretrain option (--noise {cmd.noise}, --lr {cmd.lr}, --threads {cmd.threads}): "
-                          "allowed --noise >= 0, --lr > 0, --threads >= 0")
+    if cmd.noise < 0 or cmd.lr <= 0 or cmd.threads < 0 or not 0 < cmd.lr_decay <= 1 or not 0 <= cmd.gt_share <= 1:
+        raise ConfigError(f"invalid pretrain option (--noise {cmd.noise}, --lr {cmd.lr}, --lr-decay {cmd.lr_decay}, "
+                          f"--gt-share {cmd.gt_share}, --threads {cmd.threads}): allowed --noise >= 0, --lr > 0, "
+                          "0 < --lr-decay <= 1, 0 <= --gt-share <= 1, --threads >= 0")
     if cmd.threads:
         torch.set_num_threads(cmd.threads)
     info = run_pretrain(teacher=cmd.teacher, student=cmd.student, preset=cmd.preset, out=cmd.out,
                         recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
-                        tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, epochs=cmd.epochs,
-                        batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr)
+                        tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
+                        batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
+                        gt_share=cmd.gt_share)
     last = info["rows"][-1]
     print(f"wrote {cmd.out} ({info['recorded_env_steps']:,} env steps recorded, {cmd.epochs} epochs)")
     if "val_mae" in last:
-        print(f"val_mae_cm={100 * last['val_mae']:.2f}")
+        print(f"val_mae_cm={100 * last['val_mae']:.2f}"
+              + (f" val_action_mse={last['val_action_mse']:.4f}" if "val_action_mse" in last else ""))
     return 0
 
 

@@ -147,7 +147,8 @@ class PaperPPO(PPO):
         return f[rank[last.reshape(-1)]].view(T, B, -1)
 
     def replay(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
-        """Run the policy over all T steps of ``envs``; returns (T, B, ...) outputs."""
+        """Run the policy over all T steps of ``envs``; returns (T, B, ...) outputs, and under 'state' the
+        recurrent states after the last step (zeroed where it ended an episode)."""
         pol = self.policy
         h = {k: v[envs] for k, v in st.h0.items()}
         feats = self._depth_features(st, envs)
@@ -164,6 +165,7 @@ class PaperPPO(PPO):
             stack[k] = torch.stack([o[k] for o in outs]) if outs[0][k] is not None else None
         for k in outs[0]["est"]:
             stack[k] = torch.stack([o["est"][k] for o in outs])
+        stack["state"] = h
         return stack
 
     def _ppo_losses(self, st: SequenceStorage, envs: torch.Tensor, mean: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -214,13 +216,15 @@ class PaperPPO(PPO):
         """PPO alone, on the actor inputs recorded in the rollout: only the actor, critic and std learn."""
         return self._ppo_losses(st, envs, self.policy.actor(st.actor_in[:, envs]))
 
-    def losses(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
-        """Every loss of the joint step: the whole model replayed over all T steps of ``envs``."""
+    def supervised_losses(self, st: SequenceStorage, envs: torch.Tensor, out: dict) -> dict[str, torch.Tensor]:
+        """The losses of a :meth:`replay` output ``out`` that need no returns: T-RCr's, the estimator's, the KL of
+        its latent and, when distilling, the MSE to the teacher's action means. Their sum (the ``_mse`` and
+        ``_l1`` terms plus ``kl_weight`` x KL) is under 'aux'. The offline pre-training
+        (:mod:`sparsewalk.train.pretrain`) optimises exactly this."""
         pol = self.policy
-        out = self.replay(st, envs, gen)
         sel = lambda x: x[:, envs]  # noqa: E731
-        L = self._ppo_losses(st, envs, out["mean"])
         tg = targets_from_critic(sel(st.critic_obs))
+        L = {}
         if out["rough"] is not None:
             L |= map_losses(out["rough"], out["refined"], tg["hb"], pol.trcr.use_refine)
         L["v_mse"] = (out["v"] - tg["v"]).square().mean()
@@ -231,12 +235,20 @@ class PaperPPO(PPO):
             min=1.0)
         mu, logvar = out["mu"], out["logvar"]
         L["kl"] = (-0.5 * (1 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
+        if self.distill:
+            L["action_mse"] = (out["mean"] - sel(st.teacher_mu)).square().mean()
+        L["aux"] = sum(v for k, v in L.items() if k.endswith(("_mse", "_l1"))) + self.model.kl_weight * L["kl"]
+        return L
+
+    def losses(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
+        """Every loss of the joint step: the whole model replayed over all T steps of ``envs``."""
+        out = self.replay(st, envs, gen)
+        L = self._ppo_losses(st, envs, out["mean"])
         if self.distill:  # the surrogate and entropy are not optimised: keep them out of the logs
             L = {k: v for k, v in L.items() if k not in ("ppo", "surrogate", "entropy", "total")}
-            L["action_mse"] = (out["mean"] - sel(st.teacher_mu)).square().mean()
-        aux = [v for k, v in L.items() if k.endswith(("_mse", "_l1"))]
-        base = self.cfg.value_coef * L["value"] if self.distill else L["ppo"]
-        L["total"] = base + sum(aux) + self.model.kl_weight * L["kl"]
+        L |= self.supervised_losses(st, envs, out)
+        aux = L.pop("aux")
+        L["total"] = (self.cfg.value_coef * L["value"] if self.distill else L["ppo"]) + aux
         return L
 
     def update(self, st: SequenceStorage, gen: torch.Generator) -> dict[str, float]:

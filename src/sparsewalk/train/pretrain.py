@@ -27,12 +27,19 @@ from sparsewalk.models.paper import HIDDEN
 from sparsewalk.sensors.heightmap import BODY_SHAPE
 
 
+STAGES = ("reconstructor", "student")
+"""What ``sparsewalk pretrain --stage`` trains: T-RCr alone, or every block of the student but the critic."""
+
+
 @dataclass
 class Recording:
     """(T, N) time lines of N envs: ``history`` (T, N, D) fp16 raw o^H1, ``hb`` (T, N, 33, 17) fp16 ground-truth
     body heightmap, ``dones`` (T, N) bool (the episode ended at step t: the recurrent states restart at t + 1),
     ``frame`` (T, N) long index into ``frames`` (F, 2, H, W) fp16 of the depth pair the student saw at step t,
-    and ``cell`` (N,) the index of each env's (type, level) in ``cells``."""
+    and ``cell`` (N,) the index of each env's (type, level) in ``cells``. For the whole student (``--stage
+    student``) also, fp16: ``critic`` (T, N, C) the clean critic input (the estimator's targets), ``teacher_mu``
+    (T, N, 12) the teacher's action means, ``next_obs`` (T, N, 45) o_t+1 and ``foot`` (T, N, F) the H^f target
+    (recordings written before session 20 lack them: None)."""
 
     history: torch.Tensor
     hb: torch.Tensor
@@ -41,6 +48,12 @@ class Recording:
     frames: torch.Tensor
     cell: torch.Tensor
     cells: list[tuple[str, int]]
+    critic: torch.Tensor | None = None
+    teacher_mu: torch.Tensor | None = None
+    next_obs: torch.Tensor | None = None
+    foot: torch.Tensor | None = None
+
+    STUDENT_FIELDS = ("critic", "teacher_mu", "next_obs", "foot")
 
     @property
     def steps(self) -> int:
@@ -51,11 +64,15 @@ class Recording:
 
     @classmethod
     def from_state_dict(cls, st: dict) -> "Recording":
-        missing = [f.name for f in dataclasses.fields(cls) if f.name not in st]
+        missing = [f.name for f in dataclasses.fields(cls) if f.name not in st and f.name not in cls.STUDENT_FIELDS]
         if missing:
             raise ConfigError(f"not a T-RCr recording: it lacks {missing} (write one with `sparsewalk pretrain "
                               "--recording PATH`)")
-        return cls(**{f.name: st[f.name] for f in dataclasses.fields(cls)})
+        return cls(**{f.name: st.get(f.name) for f in dataclasses.fields(cls)})
+
+    @property
+    def has_student_targets(self) -> bool:
+        return all(getattr(self, n) is not None for n in self.STUDENT_FIELDS)
 
 
 def record_config(cfg: Config, envs: int, tiles: int) -> Config:
@@ -80,7 +97,7 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     the eval's (1) so that the sweep stays on unseen tiles."""
     from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
     from sparsewalk.env.env import LocomotionEnv
-    from sparsewalk.train.trainer import load_teacher
+    from sparsewalk.train.trainer import foot_target, load_teacher
 
     cells = [(t, lv) for t in SWEEP_TYPES for lv in levels]
     if envs % len(cells):
@@ -96,6 +113,10 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     hb = torch.zeros(steps, n, *BODY_SHAPE, dtype=torch.float16)
     dones = torch.zeros(steps, n, dtype=torch.bool)
     frame = torch.zeros(steps, n, dtype=torch.long)
+    critic = torch.zeros(steps, n, env.critic_obs_dim, dtype=torch.float16)
+    teacher_mu = torch.zeros(steps, n, 12, dtype=torch.float16)
+    next_obs = torch.zeros(steps, n, 45, dtype=torch.float16)
+    foot: torch.Tensor | None = None
     frames: list[torch.Tensor] = []
     count = 0
     seen = torch.full((n,), -1, dtype=torch.long)
@@ -110,14 +131,21 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
             count += len(ids)
             seen = env.depth.version.clone()
         history[t], hb[t], frame[t] = hist.half(), targets_from_critic(crit)["hb"].half(), current
-        a = teacher.action_mean(teacher_input(hist, crit))
-        if noise > 0:
-            a = a + noise * torch.randn(a.shape, generator=gen)
+        critic[t] = crit.half()
+        f = foot_target(cfg.model.foot_target, env, crit)
+        if foot is None:
+            foot = torch.zeros(steps, n, f.shape[-1], dtype=torch.float16)
+        foot[t] = f.half()
+        mu = teacher.action_mean(teacher_input(hist, crit))
+        teacher_mu[t] = mu.half()
+        a = mu + noise * torch.randn(mu.shape, generator=gen) if noise > 0 else mu
         res = env.step(a)
         dones[t] = res.terminated | res.truncated
+        next_obs[t] = torch.where(dones[t][:, None], res.final_critic_obs[:, :45], res.obs["critic"][:, :45]).half()
         obs = res.obs
     env.close()
-    return Recording(history, hb, dones, frame, torch.cat(frames), env.cell_of_env.clone(), env.cells)
+    return Recording(history, hb, dones, frame, torch.cat(frames), env.cell_of_env.clone(), env.cells, critic,
+                     teacher_mu, next_obs, foot)
 
 
 def _replay(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, h_prop: torch.Tensor,
@@ -143,71 +171,117 @@ def _replay(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, h_prop
     return rough.view(Tn, B, *BODY_SHAPE), refined.view(Tn, B, *BODY_SHAPE), h_prop, h
 
 
+def _held_out(rec: Recording, val_share: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(train env ids, held-out env ids): the first ``val_share`` of the envs of every recorded cell held out."""
+    if not 0.0 <= val_share < 1.0:
+        raise ConfigError(f"invalid value val_share={val_share}: allowed 0 <= val_share < 1")
+    val = torch.zeros(rec.dones.shape[1], dtype=torch.bool)
+    for c in rec.cell.unique():
+        ids = (rec.cell == c).nonzero().squeeze(-1)
+        val[ids[: min(int(math.ceil(val_share * len(ids))), len(ids) - 1) if val_share > 0 else 0]] = True
+    return (~val).nonzero().squeeze(-1), val.nonzero().squeeze(-1)
+
+
+def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *, what: str, epochs: int,
+         batch_envs: int, chunk: int, lr: float, lr_decay: float, val_share: float, seed: int, max_grad_norm: float,
+         progress: bool, on_epoch) -> list[dict]:
+    """The loop both stages share: ``epochs`` passes over the train envs of ``rec`` in minibatches of ``batch_envs``
+    env time lines, one Adam step on ``params`` per ``chunk`` steps (truncated BPTT: the recurrent states carried
+    on, detached). The learning rate rises linearly over the first ``warmup`` steps (a fresh Adam's first steps
+    move every weight by about the rate, which wrecks a trained policy), then falls along a cosine to
+    ``lr_decay * lr`` by the last step.
+    ``chunk_losses(envs, t0, t1, state, gen)`` -> (losses incl. 'loss', new state); ``initial_state(B)``;
+    ``evaluate(val_ids)`` -> the held-out row entries."""
+    for name, v in (("epochs", epochs), ("batch_envs", batch_envs), ("chunk", chunk)):
+        if v < 1:
+            raise ConfigError(f"invalid value {name}={v}: allowed an integer >= 1")
+    if lr <= 0 or not 0.0 < lr_decay <= 1.0:
+        raise ConfigError(f"invalid value lr={lr}, lr_decay={lr_decay}: allowed lr > 0 and 0 < lr_decay <= 1")
+    gen = torch.Generator().manual_seed(seed)
+    T = rec.dones.shape[0]
+    train_ids, val_ids = _held_out(rec, val_share)
+    opt = torch.optim.Adam(params, lr=lr)
+    per_epoch = math.ceil(len(train_ids) / batch_envs) * math.ceil(T / chunk)
+    total, k_all = epochs * per_epoch, 0
+    warmup = min(50, total // 10)
+    rows = []
+    for epoch in range(1, epochs + 1):
+        t_start = time.perf_counter()
+        perm = train_ids[torch.randperm(len(train_ids), generator=gen)]
+        sums: dict[str, float] = {}
+        k = 0
+        bar = tqdm(total=per_epoch, desc=f"pretrain {what} epoch {epoch}/{epochs}", unit="step",
+                   disable=not progress, leave=False)
+        for i in range(0, len(perm), batch_envs):
+            envs = perm[i:i + batch_envs]
+            state = initial_state(len(envs))
+            for t0 in range(0, T, chunk):
+                rate = lr * (lr_decay + (1 - lr_decay) * 0.5 * (1 + math.cos(math.pi * k_all / max(1, total - 1))))
+                rate *= min(1.0, (k_all + 1) / (warmup + 1))
+                for g in opt.param_groups:
+                    g["lr"] = rate
+                L, state = chunk_losses(envs, t0, min(T, t0 + chunk), state, gen)
+                opt.zero_grad(set_to_none=True)
+                L["loss"].backward()
+                torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+                opt.step()
+                state = {n: v.detach() for n, v in state.items()}
+                for n, v in L.items():
+                    if n != "loss":
+                        sums[n] = sums.get(n, 0.0) + float(v.detach())
+                k += 1
+                k_all += 1
+                bar.update()
+        bar.close()
+        row = {"epoch": epoch, **{f"train_{n}": v / k for n, v in sums.items()}, "lr": rate,
+               "seconds": time.perf_counter() - t_start}
+        row |= evaluate(val_ids) if len(val_ids) else {}
+        rows.append(row)
+        if progress:
+            print(f"epoch {epoch}/{epochs}: train rough MSE {row['train_rough_mse']:.4f}"
+                  + (f", action MSE {row['train_action_mse']:.4f}" if "train_action_mse" in row else "")
+                  + (f", held-out MAE {100 * row['val_mae']:.2f} cm" if "val_mae" in row else "")
+                  + (f", held-out action MSE {row['val_action_mse']:.4f}" if "val_action_mse" in row else "")
+                  + f" ({row['seconds']:.0f} s)", flush=True)
+        if on_epoch is not None:
+            on_epoch(rows)
+    return rows
+
+
 def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_envs: int = 32, chunk: int = 24,
-                           lr: float = 1e-3, val_share: float = 0.1, seed: int = 0, max_grad_norm: float = 1.0,
-                           progress: bool = True, on_epoch=None) -> list[dict]:
+                           lr: float = 1e-3, lr_decay: float = 0.1, val_share: float = 0.1, seed: int = 0,
+                           max_grad_norm: float = 1.0, progress: bool = True, on_epoch=None) -> list[dict]:
     """Train ``policy.trcr`` (a :class:`~sparsewalk.models.paper.PaperPolicy` with a reconstructor) on ``rec`` for
-    ``epochs`` passes: minibatches of ``batch_envs`` env time lines, one Adam step per ``chunk`` steps (the
-    recurrent states carried on, detached), on MSE(H^rough, H^b) + L1(H^refined, H^b). A share ``val_share``
-    of the envs of every cell is held out. Returns one row per epoch: train losses, and the held-out MAE of
-    H^refined [m], overall and per (type, level). ``on_epoch(rows)`` is called after every epoch (to save)."""
+    ``epochs`` passes (:func:`_fit`) on MSE(H^rough, H^b) + L1(H^refined, H^b). A share ``val_share`` of the envs
+    of every cell is held out. Returns one row per epoch: train losses, and the held-out MAE of H^refined [m],
+    overall and per (type, level). ``on_epoch(rows)`` is called after every epoch (to save)."""
     from sparsewalk.algo.paper_ppo import map_losses
 
     if policy.trcr is None:
         raise ConfigError("the policy has no terrain reconstructor (model.map_source must be 'reconstruction')")
-    for name, v, ok in (("epochs", epochs, epochs >= 1), ("batch_envs", batch_envs, batch_envs >= 1),
-                        ("chunk", chunk, chunk >= 1), ("val_share", val_share, 0.0 <= val_share < 1.0)):
-        if not ok:
-            raise ConfigError(f"invalid value {name}={v}: allowed epochs, batch_envs, chunk >= 1, 0 <= val_share < 1")
-    gen = torch.Generator().manual_seed(seed)
-    T, N = rec.dones.shape
-    val = torch.zeros(N, dtype=torch.bool)
-    for c in rec.cell.unique():  # the first envs of every cell
-        ids = (rec.cell == c).nonzero().squeeze(-1)
-        val[ids[: min(int(math.ceil(val_share * len(ids))), len(ids) - 1) if val_share > 0 else 0]] = True
-    train_ids, val_ids = (~val).nonzero().squeeze(-1), val.nonzero().squeeze(-1)
     trcr = policy.trcr
-    opt = torch.optim.Adam(trcr.parameters(), lr=lr)
-    rows = []
-    for epoch in range(1, epochs + 1):
-        t_start = time.perf_counter()
-        trcr.train()
-        perm = train_ids[torch.randperm(len(train_ids), generator=gen)]
-        groups = [perm[i:i + batch_envs] for i in range(0, len(perm), batch_envs)]
-        sums: dict[str, float] = {}
-        k = 0
-        bar = tqdm(total=len(groups) * math.ceil(T / chunk), desc=f"pretrain T-RCr epoch {epoch}/{epochs}",
-                   unit="step", disable=not progress, leave=False)
-        for envs in groups:
-            h_prop, h = torch.zeros(len(envs), HIDDEN), torch.zeros(len(envs), HIDDEN)
-            for t0 in range(0, T, chunk):
-                t1 = min(T, t0 + chunk)
-                rough, refined, h_prop, h = _replay(policy, rec, envs, t0, t1, h_prop, h)
-                L = map_losses(rough, refined, rec.hb[t0:t1, envs].float(), trcr.use_refine)
-                loss = sum(L.values())
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(trcr.parameters(), max_grad_norm)
-                opt.step()
-                h, h_prop = h.detach(), h_prop.detach()
-                for name, v in L.items():
-                    sums[name] = sums.get(name, 0.0) + float(v.detach())
-                k += 1
-                bar.update()
-        bar.close()
-        row = {"epoch": epoch, **{f"train_{n}": v / k for n, v in sums.items()},
-               "seconds": time.perf_counter() - t_start}
-        row |= evaluate_reconstructor(policy, rec, val_ids, chunk) if len(val_ids) else {}
-        rows.append(row)
-        if progress:
-            print(f"epoch {epoch}/{epochs}: train rough MSE {row['train_rough_mse']:.4f}"
-                  + (f", held-out MAE {100 * row['val_mae']:.2f} cm" if "val_mae" in row else "")
-                  + f" ({row['seconds']:.0f} s)", flush=True)
-        if on_epoch is not None:
-            trcr.eval()
-            on_epoch(rows)
-    trcr.eval()
-    return rows
+
+    def chunk_losses(envs, t0, t1, state, gen):
+        rough, refined, hp, h = _replay(policy, rec, envs, t0, t1, state["prop"], state["trcr"])
+        L = map_losses(rough, refined, rec.hb[t0:t1, envs].float(), trcr.use_refine)
+        return L | {"loss": sum(L.values())}, {"prop": hp, "trcr": h}
+
+    trcr.train()
+    try:
+        return _fit(rec, list(trcr.parameters()), chunk_losses, policy.initial_state,
+                    lambda ids: evaluate_reconstructor(policy, rec, ids, chunk), what="T-RCr", epochs=epochs,
+                    batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share, seed=seed,
+                    max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch)
+    finally:
+        trcr.eval()
+
+
+def _per_cell(rec: Recording, envs: torch.Tensor, err: torch.Tensor) -> dict[str, float]:
+    cells = {}
+    for c in rec.cell[envs].unique().tolist():
+        t, lv = rec.cells[c]
+        cells[f"{t} L{lv}"] = float(err[rec.cell[envs] == c].mean())
+    return cells
 
 
 @torch.no_grad()
@@ -223,22 +297,111 @@ def evaluate_reconstructor(policy, rec: Recording, envs: torch.Tensor, chunk: in
         _, refined, h_prop, h = _replay(policy, rec, envs, t0, t1, h_prop, h)
         err += (refined - rec.hb[t0:t1, envs].float()).abs().mean((2, 3)).sum(0).double()
     err /= T
-    cells = {}
-    for c in rec.cell[envs].unique().tolist():
-        t, lv = rec.cells[c]
-        cells[f"{t} L{lv}"] = float(err[rec.cell[envs] == c].mean())
-    return {"val_mae": float(err.mean()), "val_mae_cells": cells}
+    return {"val_mae": float(err.mean()), "val_mae_cells": _per_cell(rec, envs, err)}
+
+
+def _chunk_storage(rec: Recording, envs: torch.Tensor, t0: int, t1: int, h0: dict, use_gt: torch.Tensor):
+    """Steps [t0, t1) of ``envs`` as the online update's :class:`~sparsewalk.algo.paper_ppo.SequenceStorage`
+    (what :meth:`PaperPPO.replay` and :meth:`PaperPPO.supervised_losses` read), starting from the states ``h0``;
+    ``use_gt`` (B,) feeds those envs' estimators the ground-truth H^b, as AdaSmpl does."""
+    from sparsewalk.algo.paper_ppo import SequenceStorage
+
+    T, B = t1 - t0, len(envs)
+    idx = rec.frame[t0:t1, envs]
+    st = SequenceStorage(T, B, rec.history.shape[-1], rec.critic.shape[-1], None, rec.foot.shape[-1], 1)
+    f = lambda x: x[t0:t1, envs].float()  # noqa: E731
+    st.history, st.critic_obs, st.next_obs, st.foot_target, st.teacher_mu = (
+        f(rec.history), f(rec.critic), f(rec.next_obs), f(rec.foot), f(rec.teacher_mu))
+    st.next_valid = torch.ones(T, B)
+    st.dones = rec.dones[t0:t1, envs].float()
+    st.depth = rec.frames[idx]
+    st.new_frame = torch.ones(T, B, dtype=torch.bool)
+    st.new_frame[1:] = idx[1:] != idx[:-1]
+    st.use_gt = use_gt[None].expand(T, B)
+    st.h0 = h0
+    return st
+
+
+def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, batch_envs: int = 32,
+                     chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1, gt_share: float = 0.3,
+                     val_share: float = 0.1, seed: int = 0, max_grad_norm: float = 1.0, progress: bool = True,
+                     on_epoch=None) -> list[dict]:
+    """Offline distillation of the whole student (``--stage student``): every block but the critic (T-RCr, the
+    estimator, the actor) trains on the recording with the online distillation's losses
+    (:meth:`PaperPPO.supervised_losses`: MSE to the teacher's recorded action means, T-RCr's and the estimator's
+    losses, the latent's KL), replayed in ``chunk``-step pieces by the online update's own
+    :meth:`PaperPPO.replay`. In each piece a share ``gt_share`` of the env time lines feeds the estimator the
+    ground-truth H^b instead of the reconstruction (AdaSmpl's switch). The value loss needs returns, which a
+    recording has not: the critic stays as it is. Rows as :func:`pretrain_reconstructor`'s plus the action MSE."""
+    from sparsewalk.algo.paper_ppo import PaperPPO
+
+    if policy.trcr is None:
+        raise ConfigError("the policy has no terrain reconstructor (model.map_source must be 'reconstruction')")
+    if not rec.has_student_targets:
+        raise ConfigError("this recording has no teacher actions or estimator targets (it was written before "
+                          "--stage student existed): record anew (a new --recording path)")
+    if not 0.0 <= gt_share <= 1.0:
+        raise ConfigError(f"invalid value gt_share={gt_share}: allowed 0 <= gt_share <= 1")
+    algo = PaperPPO(policy, cfg.ppo, cfg.model, distill=True)
+    params = [p for n, p in policy.named_parameters() if not n.startswith(("critic", "log_std"))]
+
+    def chunk_losses(envs, t0, t1, state, gen):
+        use_gt = torch.rand(len(envs), generator=gen) < gt_share
+        st = _chunk_storage(rec, envs, t0, t1, state, use_gt)
+        out = algo.replay(st, torch.arange(len(envs)), gen)
+        L = algo.supervised_losses(st, torch.arange(len(envs)), out)
+        L["loss"] = L.pop("aux")
+        return L, out["state"]
+
+    policy.train()
+    try:
+        return _fit(rec, params, chunk_losses, policy.initial_state,
+                    lambda ids: evaluate_student(policy, rec, cfg, ids, chunk), what="student", epochs=epochs,
+                    batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share, seed=seed,
+                    max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch)
+    finally:
+        policy.eval()
+
+
+@torch.no_grad()
+def evaluate_student(policy, rec: Recording, cfg: Config, envs: torch.Tensor, chunk: int = 24,
+                     batch_envs: int = 64) -> dict:
+    """The student as deployed (its own reconstruction, no ground truth) over all steps of ``envs``: the MAE of
+    H^refined against H^b [m] and the MSE of its action means to the teacher's, overall (``val_mae``,
+    ``val_action_mse``) and per cell (``..._cells``)."""
+    from sparsewalk.algo.paper_ppo import PaperPPO
+
+    policy.eval()
+    algo = PaperPPO(policy, cfg.ppo, cfg.model, distill=True)
+    T = rec.dones.shape[0]
+    mae = torch.zeros(len(envs), dtype=torch.float64)
+    act = torch.zeros(len(envs), dtype=torch.float64)
+    gen = torch.Generator().manual_seed(0)
+    for i in range(0, len(envs), batch_envs):
+        ids = envs[i:i + batch_envs]
+        state = policy.initial_state(len(ids))
+        for t0 in range(0, T, chunk):
+            t1 = min(T, t0 + chunk)
+            st = _chunk_storage(rec, ids, t0, t1, state, torch.zeros(len(ids), dtype=torch.bool))
+            out = algo.replay(st, torch.arange(len(ids)), gen)
+            state = out["state"]
+            mae[i:i + len(ids)] += (out["refined"] - rec.hb[t0:t1, ids].float()).abs().mean((2, 3)).sum(0).double()
+            act[i:i + len(ids)] += (out["mean"] - st.teacher_mu).square().mean(-1).sum(0).double()
+    mae, act = mae / T, act / T
+    return {"val_mae": float(mae.mean()), "val_mae_cells": _per_cell(rec, envs, mae),
+            "val_action_mse": float(act.mean()), "val_action_mse_cells": _per_cell(rec, envs, act)}
 
 
 def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_campaign", out: str,
                  recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500,
-                 steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3,
-                 progress: bool = True) -> dict:
+                 steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
+                 epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
+                 gt_share: float = 0.3, progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
-    the teacher as a distillation run starts), its T-RCr trained on a recording (``recording`` when that file
-    exists, else recorded now and written there if a path is given), written to ``out`` as a slim policy that
-    ``--train.init-from`` takes, after every epoch. Also writes ``out`` with suffix .json: the settings and one
-    row per epoch."""
+    the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
+    recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
+    but the critic ('student'), written to ``out`` as a slim policy that ``--train.init-from`` takes, after every
+    epoch. Also writes ``out`` with suffix .json: the settings and one row per epoch."""
     from pathlib import Path
 
     from sparsewalk.config import get_preset
@@ -247,6 +410,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     from sparsewalk.train import checkpoint as ckpt
     from sparsewalk.train.trainer import copy_from_teacher
 
+    if stage not in STAGES:
+        raise ConfigError(f"unknown stage {stage!r}: allowed {', '.join(STAGES)}")
     if Path(out).suffix != ".pt":
         raise ConfigError(f"invalid value --out={out!r}: allowed a path ending in .pt")
     if student:
@@ -280,7 +445,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     info = {"teacher": teacher, "student": student or f"new {preset}", "recorded_env_steps": rec.steps,
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
-            "seed": seed, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr, "rows": []}
+            "seed": seed, "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
+            "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}), "rows": []}
 
     def save(rows: list[dict]) -> None:  # after every epoch: an interrupted run keeps its last whole epoch
         info["rows"] = rows
@@ -288,6 +454,10 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         ckpt.save(Path(out), {**payload, "policy": policy.state_dict(), "pretrain": meta})
         ckpt.save_json(Path(out).with_suffix(".json"), info)
 
-    pretrain_reconstructor(policy, rec, epochs=epochs, batch_envs=batch_envs, chunk=chunk, lr=lr, seed=seed,
-                           progress=progress, on_epoch=save)
+    common = dict(epochs=epochs, batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, seed=seed,
+                  progress=progress, on_epoch=save)
+    if stage == "student":
+        pretrain_student(policy, rec, cfg, gt_share=gt_share, **common)
+    else:
+        pretrain_reconstructor(policy, rec, **common)
     return info

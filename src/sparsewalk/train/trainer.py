@@ -449,14 +449,7 @@ class PaperTrainer(Trainer):
             self.adasmpl.load_state_dict(st["adasmpl"])
 
     def _foot_target(self) -> torch.Tensor:
-        """H^f (N, 100), or the 4 foot clearances [m] (foot centre height above the terrain under it)."""
-        from sparsewalk.algo.paper_ppo import targets_from_critic
-
-        if self.cfg.model.foot_target == "heightmap":
-            return targets_from_critic(self.obs["critic"])["hf"]
-        s = self.env.state
-        under = self.env.heightmaps[:, -100:].view(-1, 4, 25)[:, :, 12] + s.base_pos[:, 2:3]
-        return s.foot_pos[..., 2] - under
+        return foot_target(self.cfg.model.foot_target, self.env, self.obs["critic"])
 
     def _depth_features(self) -> torch.Tensor | None:
         """CNN(d) per env, recomputed only for envs whose frames changed since the last step."""
@@ -535,6 +528,18 @@ class PaperTrainer(Trainer):
                 "adasmpl/gt_share": float(self.adasmpl.use_gt.float().mean()),
                 "time/env_step_s": env_s, "time/depth_s": depth_s,
                 **({"distill/teacher_p": teacher_p} if self.teacher is not None else {})}
+
+
+def foot_target(kind: str, env: LocomotionEnv, critic_obs: torch.Tensor) -> torch.Tensor:
+    """The estimator's H^f target for the env's current step: H^f (N, 100) from the critic input
+    (``kind`` 'heightmap'), or the 4 foot clearances [m] (foot centre height above the terrain under it)."""
+    from sparsewalk.algo.paper_ppo import targets_from_critic
+
+    if kind == "heightmap":
+        return targets_from_critic(critic_obs)["hf"]
+    s = env.state
+    under = env.heightmaps[:, -100:].view(-1, 4, 25)[:, :, 12] + s.base_pos[:, 2:3]
+    return s.foot_pos[..., 2] - under
 
 
 def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
