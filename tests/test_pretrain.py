@@ -185,3 +185,35 @@ def test_pretrain_command_stage_student_and_its_bad_input(small, capsys):
     assert "unknown stage 'bogus': allowed reconstructor, student" in capsys.readouterr().err
     assert main(args + ["--lr-decay", "0"]) == 2
     assert "0 < --lr-decay <= 1" in capsys.readouterr().err
+
+
+def test_a_driving_student_takes_the_steps_and_the_teachers_actions_are_still_recorded(small):
+    from sparsewalk.algo.paper_ppo import teacher_input
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train.pretrain import record_teacher_rollouts
+
+    torch.manual_seed(1)
+    student = PaperPolicy.from_config(small["cfg"]).eval()
+    with torch.no_grad():
+        student.actor[-1].bias.fill_(0.8)  # a student that acts nothing like the teacher
+    rec = record_teacher_rollouts(str(small["teacher"]), small["cfg"], envs=5, steps=30, tiles=1, levels=(0,), seed=5,
+                                  driver=student, driver_share=1.0, progress=False)
+    base = small["rec"]  # the same tiles and seed, the teacher driving
+    torch.testing.assert_close(rec.history[0], base.history[0])
+    assert (rec.history[10:].float() - base.history[10:].float()).abs().max() > 0.1  # other states
+    teacher = load_policy(small["teacher"])[0]
+    want = teacher.action_mean(teacher_input(rec.history.float(), rec.critic.float()))
+    torch.testing.assert_close(rec.teacher_mu.float(), want, atol=2e-3, rtol=2e-3)
+    with pytest.raises(ConfigError, match="allowed 0 <= driver_share"):
+        record_teacher_rollouts(str(small["teacher"]), small["cfg"], envs=5, steps=2, tiles=1, levels=(0,),
+                                driver=student, driver_share=2.0, progress=False)
+
+
+def test_pretrain_command_refuses_a_driver_share_without_a_driver(small, capsys):
+    from sparsewalk.cli import main
+
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--levels", "0", "--envs", "5", "--out",
+            str(small["dir"] / "x.pt"), "--driver-share", "0.5"]
+    assert main(args) == 2
+    assert "--driver-share 0.5 needs --driver" in capsys.readouterr().err

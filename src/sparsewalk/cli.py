@@ -198,6 +198,10 @@ class PretrainCommand:
     """Tiles per cell."""
     noise: float = 0.0
     """Std of the Gaussian noise added to the teacher's actions."""
+    driver: str = ""
+    """A depth student that drives a share of the recorded steps (DAgger); the teacher's actions are recorded."""
+    driver_share: float = 0.0
+    """With --driver: the probability, per env and step, that the driver's action is the one taken."""
     seed: int = 7
     """Seeds the tiles, the robots and the training order (the eval's tiles are seed 1: keep away from it)."""
     stage: str = "reconstructor"
@@ -818,17 +822,19 @@ def _pretrain(argv: list[str]) -> int:
     for name in ("envs", "steps", "tiles", "epochs", "batch_envs", "chunk"):
         if getattr(cmd, name) < 1:
             raise ConfigError(f"invalid value --{name.replace('_', '-')}={getattr(cmd, name)}: allowed an integer >= 1")
-    if cmd.noise < 0 or cmd.lr <= 0 or cmd.threads < 0 or not 0 < cmd.lr_decay <= 1 or not 0 <= cmd.gt_share <= 1:
+    if (cmd.noise < 0 or cmd.lr <= 0 or cmd.threads < 0 or not 0 < cmd.lr_decay <= 1 or not 0 <= cmd.gt_share <= 1
+            or not 0 <= cmd.driver_share <= 1):
         raise ConfigError(f"invalid pretrain option (--noise {cmd.noise}, --lr {cmd.lr}, --lr-decay {cmd.lr_decay}, "
-                          f"--gt-share {cmd.gt_share}, --threads {cmd.threads}): allowed --noise >= 0, --lr > 0, "
-                          "0 < --lr-decay <= 1, 0 <= --gt-share <= 1, --threads >= 0")
+                          f"--gt-share {cmd.gt_share}, --driver-share {cmd.driver_share}, --threads {cmd.threads}): "
+                          "allowed --noise >= 0, --lr > 0, 0 < --lr-decay <= 1, 0 <= --gt-share <= 1, "
+                          "0 <= --driver-share <= 1, --threads >= 0")
     if cmd.threads:
         torch.set_num_threads(cmd.threads)
     info = run_pretrain(teacher=cmd.teacher, student=cmd.student, preset=cmd.preset, out=cmd.out,
                         recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
-                        gt_share=cmd.gt_share)
+                        gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share)
     last = info["rows"][-1]
     print(f"wrote {cmd.out} ({info['recorded_env_steps']:,} env steps recorded, {cmd.epochs} epochs)")
     if "val_mae" in last:

@@ -90,11 +90,14 @@ def record_config(cfg: Config, envs: int, tiles: int) -> Config:
 @torch.no_grad()
 def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, steps: int = 400, tiles: int = 4,
                             levels: tuple[int, ...] = tuple(range(10)), seed: int = 7, noise: float = 0.0,
-                            progress: bool = True) -> Recording:
+                            driver=None, driver_share: float = 0.0, progress: bool = True) -> Recording:
     """``steps`` control steps of ``envs`` robots driven by the ``hmap_gt`` teacher at ``teacher_path`` (its
     action mean plus Gaussian noise of std ``noise``), in the env of the student config ``cfg``, split evenly
     over every type x ``levels`` cell. ``seed`` draws the tiles: keep it away from
-    the eval's (1) so that the sweep stays on unseen tiles."""
+    the eval's (1) so that the sweep stays on unseen tiles. With a ``driver`` (a depth student, as
+    :func:`~sparsewalk.eval.policy_io.load_policy` returns it), each env at each step takes the driver's action
+    instead with probability ``driver_share`` (DAgger: the states the student reaches, labelled with the
+    teacher's actions, which are recorded either way)."""
     from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.train.trainer import foot_target, load_teacher
@@ -109,6 +112,13 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     gen = torch.Generator().manual_seed(seed)
     obs = env.reset()
     n = env.num_envs
+    if not 0.0 <= driver_share <= 1.0:
+        raise ConfigError(f"invalid value driver_share={driver_share}: allowed 0 <= driver_share <= 1")
+    drive = None
+    if driver is not None and driver_share > 0:
+        from sparsewalk.eval.policy_io import deterministic_actor
+
+        drive = deterministic_actor(driver)
     history = torch.zeros(steps, n, env.policy_obs_dim, dtype=torch.float16)
     hb = torch.zeros(steps, n, *BODY_SHAPE, dtype=torch.float16)
     dones = torch.zeros(steps, n, dtype=torch.bool)
@@ -139,8 +149,13 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
         mu = teacher.action_mean(teacher_input(hist, crit))
         teacher_mu[t] = mu.half()
         a = mu + noise * torch.randn(mu.shape, generator=gen) if noise > 0 else mu
+        if drive is not None:
+            by_driver = torch.rand(n, generator=gen) < driver_share
+            a = torch.where(by_driver[:, None], drive(obs), a)
         res = env.step(a)
         dones[t] = res.terminated | res.truncated
+        if drive is not None:
+            drive.done(dones[t])
         next_obs[t] = torch.where(dones[t][:, None], res.final_critic_obs[:, :45], res.obs["critic"][:, :45]).half()
         obs = res.obs
     env.close()
@@ -396,7 +411,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500,
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
-                 gt_share: float = 0.3, progress: bool = True) -> dict:
+                 gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0, progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
@@ -410,6 +425,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     from sparsewalk.train import checkpoint as ckpt
     from sparsewalk.train.trainer import copy_from_teacher
 
+    if driver_share and not driver:
+        raise ConfigError(f"--driver-share {driver_share} needs --driver (the student that drives that share)")
     if stage not in STAGES:
         raise ConfigError(f"unknown stage {stage!r}: allowed {', '.join(STAGES)}")
     if Path(out).suffix != ".pt":
@@ -435,8 +452,14 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             raise ckpt.CheckpointError(f"cannot read the recording {recording}: {e} (delete it to record anew)") from e
         print(f"recording {recording}: {rec.steps:,} env steps, {len(rec.frames):,} depth frame pairs", flush=True)
     else:
+        drv = None
+        if driver:
+            drv, dcfg, _ = load_policy(driver)
+            if getattr(drv, "trcr", None) is None or dcfg.env.depth != cfg.env.depth:
+                raise ConfigError(f"--driver {driver} (preset {dcfg.preset!r}) is not a depth student with this "
+                                  f"student's camera (preset {cfg.preset!r}): allowed a student checkpoint of it")
         rec = record_teacher_rollouts(teacher, cfg, envs=envs, steps=steps, tiles=tiles, levels=levels, seed=seed,
-                                      noise=noise, progress=progress)
+                                      noise=noise, driver=drv, driver_share=driver_share, progress=progress)
         print(f"recorded {rec.steps:,} env steps ({envs} envs x {steps} steps, {len(rec.cells)} cells), "
               f"{len(rec.frames):,} depth frame pairs in {time.perf_counter() - t0:.0f} s", flush=True)
         if recording:
@@ -445,7 +468,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     info = {"teacher": teacher, "student": student or f"new {preset}", "recorded_env_steps": rec.steps,
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
-            "seed": seed, "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
+            "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
             "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}), "rows": []}
 
     def save(rows: list[dict]) -> None:  # after every epoch: an interrupted run keeps its last whole epoch
