@@ -217,3 +217,30 @@ def test_pretrain_command_refuses_a_driver_share_without_a_driver(small, capsys)
             str(small["dir"] / "x.pt"), "--driver-share", "0.5"]
     assert main(args) == 2
     assert "--driver-share 0.5 needs --driver" in capsys.readouterr().err
+
+
+def test_recordings_concatenate_side_by_side_for_daggers_aggregated_data_set(small, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.train.pretrain import Recording
+
+    a = small["rec"]
+    b = Recording.from_state_dict({k: v[:, [4, 0]] if k in ("history", "hb", "dones", "frame", "critic", "teacher_mu",
+                                                            "next_obs", "foot") else v
+                                   for k, v in a.state_dict().items()} | {"cell": a.cell[[4, 0]]})
+    c = Recording.concat([a, b])
+    assert c.dones.shape == (30, 7) and len(c.frames) == 2 * len(a.frames) and c.has_student_targets
+    torch.testing.assert_close(c.frames[c.frame[:, 5]], a.frames[a.frame[:, 4]])  # b's first env is a's last
+    assert c.cell.tolist() == [0, 1, 2, 3, 4, 4, 0] and c.cells == a.cells
+    with pytest.raises(ConfigError, match="equal length"):
+        Recording.concat([a, Recording.from_state_dict({k: v[:10] if k not in ("frames", "cell", "cells") else v
+                                                        for k, v in a.state_dict().items()})])
+    # the command trains on --recording plus --extra-recordings; a missing one is named
+    d = small["dir"]
+    torch.save(a.state_dict(), d / "a.pt")
+    torch.save(b.state_dict(), d / "b.pt")
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--recording", str(d / "a.pt"), "--extra-recordings",
+            str(d / "b.pt"), "--epochs", "1", "--batch-envs", "4", "--out", str(d / "c.pt")]
+    assert main(args) == 0
+    assert "wrote " + str(d / "c.pt") + " (210 env steps recorded" in capsys.readouterr().out
+    assert main(args[:6] + [str(d / "nope.pt")] + args[7:]) == 2
+    assert "no recording at " + str(d / "nope.pt") in capsys.readouterr().err

@@ -188,6 +188,9 @@ class PretrainCommand:
     """The slim policy written (atomically), and beside it OUT.json with the settings and every epoch's losses."""
     recording: str = ""
     """A recording file: read when it exists, else recorded and written there (empty: not kept)."""
+    extra_recordings: str = ""
+    """Comma-separated recordings (existing files, of the same --steps) trained on beside --recording: DAgger's
+    aggregated data set."""
     levels: str = "0,1,2,3,4,5,6,7,8,9"
     """Comma-separated levels recorded, of every sparse type (five, stones at two randomness settings)."""
     envs: int = 500
@@ -834,7 +837,8 @@ def _pretrain(argv: list[str]) -> int:
                         recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
-                        gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share)
+                        gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share,
+                        extra_recordings=tuple(p for p in cmd.extra_recordings.split(",") if p))
     last = info["rows"][-1]
     print(f"wrote {cmd.out} ({info['recorded_env_steps']:,} env steps recorded, {cmd.epochs} epochs)")
     if "val_mae" in last:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import pickle
 import time
 from dataclasses import dataclass
 
@@ -69,6 +70,25 @@ class Recording:
             raise ConfigError(f"not a T-RCr recording: it lacks {missing} (write one with `sparsewalk pretrain "
                               "--recording PATH`)")
         return cls(**{f.name: st.get(f.name) for f in dataclasses.fields(cls)})
+
+    @classmethod
+    def concat(cls, recs: list["Recording"]) -> "Recording":
+        """The env time lines of several recordings of equal length side by side (DAgger's aggregated data set);
+        the student's targets are kept only where every recording has them."""
+        T = recs[0].dones.shape[0]
+        if any(r.dones.shape[0] != T for r in recs):
+            raise ConfigError(f"recordings of {[r.dones.shape[0] for r in recs]} steps: allowed recordings of equal "
+                              "length (--steps)")
+        cells = list(dict.fromkeys(c for r in recs for c in map(tuple, r.cells)))
+        offsets = torch.tensor([0] + [len(r.frames) for r in recs]).cumsum(0)
+        out = {"frames": torch.cat([r.frames for r in recs]), "cells": cells,
+               "frame": torch.cat([r.frame + offsets[i] for i, r in enumerate(recs)], 1),
+               "cell": torch.cat([torch.tensor([cells.index(tuple(r.cells[c])) for c in r.cell.tolist()],
+                                               dtype=torch.long) for r in recs])}
+        for n in ("history", "hb", "dones") + cls.STUDENT_FIELDS:
+            parts = [getattr(r, n) for r in recs]
+            out[n] = torch.cat(parts, 1) if all(p is not None for p in parts) else None
+        return cls(**out)
 
     @property
     def has_student_targets(self) -> bool:
@@ -407,11 +427,26 @@ def evaluate_student(policy, rec: Recording, cfg: Config, envs: torch.Tensor, ch
             "val_action_mse": float(act.mean()), "val_action_mse_cells": _per_cell(rec, envs, act)}
 
 
+def _read_recording(path: str) -> Recording:
+    from pathlib import Path
+
+    from sparsewalk.train import checkpoint as ckpt
+
+    if not Path(path).is_file():
+        raise ckpt.CheckpointError(f"no recording at {path}: allowed a file written by `sparsewalk pretrain "
+                                   "--recording PATH`")
+    try:
+        return Recording.from_state_dict(torch.load(path, weights_only=False))
+    except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as e:
+        raise ckpt.CheckpointError(f"cannot read the recording {path}: {e} (delete it to record anew)") from e
+
+
 def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_campaign", out: str,
                  recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500,
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
-                 gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0, progress: bool = True) -> dict:
+                 gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
+                 extra_recordings: tuple[str, ...] = (), progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
@@ -446,10 +481,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         payload = {"config": cfg.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0}
     t0 = time.perf_counter()
     if recording and Path(recording).is_file():
-        try:
-            rec = Recording.from_state_dict(torch.load(recording, weights_only=False))
-        except (OSError, RuntimeError, EOFError) as e:
-            raise ckpt.CheckpointError(f"cannot read the recording {recording}: {e} (delete it to record anew)") from e
+        rec = _read_recording(recording)
         print(f"recording {recording}: {rec.steps:,} env steps, {len(rec.frames):,} depth frame pairs", flush=True)
     else:
         drv = None
@@ -465,7 +497,15 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         if recording:
             ckpt.atomic_write_bytes(Path(recording), lambda f: torch.save(rec.state_dict(), f))
     record_s = time.perf_counter() - t0
+    if extra_recordings:
+        recs = [rec]
+        for path in extra_recordings:
+            recs.append(_read_recording(path))
+            print(f"recording {path}: {recs[-1].steps:,} env steps, {len(recs[-1].frames):,} depth frame pairs",
+                  flush=True)
+        rec = Recording.concat(recs)
     info = {"teacher": teacher, "student": student or f"new {preset}", "recorded_env_steps": rec.steps,
+            **({"extra_recordings": list(extra_recordings)} if extra_recordings else {}),
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The campaign's report (issue 24): `sparsewalk report` over the teacher and student runs, written to docs/report/.
+# Each run is assembled in WORK from its run dir (config.json, metrics.jsonl: the training curves) and the policy
+# and sweep committed under checkpoints/campaign/ (policy.pt, sweep.json as crossing_report.json), so the report
+# shows exactly the published policies. Extra arguments go to `sparsewalk report` (e.g. --no-views).
+#   TEACHER_RUN=~/campaign/teacher18 STUDENT_RUN=~/campaign/student20 scripts/campaign_report.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TEACHER_RUN=${TEACHER_RUN:-$HOME/campaign/teacher18}
+STUDENT_RUN=${STUDENT_RUN:-$HOME/campaign/student20}
+WORK=${WORK:-$HOME/campaign/report_runs}
+runs=()
+for kind in teacher student; do
+  if [ "$kind" = teacher ]; then run=$TEACHER_RUN; else run=$STUDENT_RUN; fi
+  for f in "$run/config.json" "$run/metrics.jsonl" "checkpoints/campaign/$kind/policy.pt" \
+           "checkpoints/campaign/$kind/sweep.json"; do
+    [ -f "$f" ] || { echo "campaign_report: missing $f (set ${kind^^}_RUN to the run dir)" >&2; exit 2; }
+  done
+  d=$WORK/campaign_$kind
+  mkdir -p "$d"
+  cp "$run/config.json" "$run/metrics.jsonl" "checkpoints/campaign/$kind/policy.pt" "$d/"
+  cp "checkpoints/campaign/$kind/sweep.json" "$d/crossing_report.json"
+  runs+=("$d")
+done
+exec sparsewalk report "${runs[@]}" --out docs/report "$@"
