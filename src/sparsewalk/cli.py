@@ -7,6 +7,7 @@ with its dotted name (for example ``--env.num-envs 512`` or ``--train.max-iterat
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -833,6 +834,8 @@ def _pretrain(argv: list[str]) -> int:
                           "0 <= --driver-share <= 1, --threads >= 0")
     if cmd.threads:
         torch.set_num_threads(cmd.threads)
+        # numba's pool (the depth renderer, the heightmaps) too: its idle workers spin on a shared core
+        os.environ.setdefault("NUMBA_NUM_THREADS", str(cmd.threads))
     info = run_pretrain(teacher=cmd.teacher, student=cmd.student, preset=cmd.preset, out=cmd.out,
                         recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
