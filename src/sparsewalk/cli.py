@@ -224,7 +224,7 @@ class PretrainCommand:
     """The learning rate falls along a cosine from --lr to this fraction of it by the last step (1: constant, as
     in session 19)."""
     threads: int = 0
-    """torch threads (0: torch's default)."""
+    """torch, numba and physics threads (0: the defaults, every core); 1 beside a training run on 2 cores."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -840,8 +840,9 @@ def _pretrain(argv: list[str]) -> int:
                         recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
-                        gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share,
-                        extra_recordings=tuple(p for p in cmd.extra_recordings.split(",") if p))
+                        gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share, threads=cmd.threads,
+                        extra_recordings=tuple(str(Path(p).expanduser()) for p in cmd.extra_recordings.split(",")
+                                               if p))
     last = info["rows"][-1]
     print(f"wrote {cmd.out} ({info['recorded_env_steps']:,} env steps recorded, {cmd.epochs} epochs)")
     if "val_mae" in last:

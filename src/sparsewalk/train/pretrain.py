@@ -446,12 +446,13 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
-                 extra_recordings: tuple[str, ...] = (), progress: bool = True) -> dict:
+                 extra_recordings: tuple[str, ...] = (), threads: int = 0, progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
     but the critic ('student'), written to ``out`` as a slim policy that ``--train.init-from`` takes, after every
-    epoch. Also writes ``out`` with suffix .json: the settings and one row per epoch."""
+    epoch. Also writes ``out`` with suffix .json: the settings and one row per epoch. ``threads`` > 0 also sets the
+    recording's physics threads (``sim.nthread``; 0: every core)."""
     from pathlib import Path
 
     from sparsewalk.config import get_preset
@@ -490,7 +491,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             if getattr(drv, "trcr", None) is None or dcfg.env.depth != cfg.env.depth:
                 raise ConfigError(f"--driver {driver} (preset {dcfg.preset!r}) is not a depth student with this "
                                   f"student's camera (preset {cfg.preset!r}): allowed a student checkpoint of it")
-        rec = record_teacher_rollouts(teacher, cfg, envs=envs, steps=steps, tiles=tiles, levels=levels, seed=seed,
+        sim = dataclasses.replace(cfg.sim, nthread=threads) if threads else cfg.sim
+        rec = record_teacher_rollouts(teacher, dataclasses.replace(cfg, sim=sim), envs=envs, steps=steps, tiles=tiles, levels=levels, seed=seed,
                                       noise=noise, driver=drv, driver_share=driver_share, progress=progress)
         print(f"recorded {rec.steps:,} env steps ({envs} envs x {steps} steps, {len(rec.cells)} cells), "
               f"{len(rec.frames):,} depth frame pairs in {time.perf_counter() - t0:.0f} s", flush=True)
