@@ -3,7 +3,7 @@
 # THREADS (default 0: every core) sets the physics and torch threads; 1 when the two runs share the 2-core host.
 THREADS=${THREADS:-0}
 if [ "$THREADS" -gt 0 ]; then  # also OpenMP's and numba's pools: an idle OpenMP worker spins on a shared core
-  export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS
+  export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 fi
 
 # campaign_train RUN_DIR WARM_START ARGS...: resume RUN_DIR exactly when it has a checkpoint (with the warm start it

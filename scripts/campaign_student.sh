@@ -15,7 +15,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/student19}
+RUN_DIR=${RUN_DIR:-$HOME/campaign/student20}
 WARM=${WARM:-checkpoints/campaign/student/policy.pt}
 RECIPE=(--preset proposed_campaign --train.teacher checkpoints/campaign/teacher/policy.pt --ppo.epochs 1
         --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35 --env.curriculum.revisit-focus 0.75

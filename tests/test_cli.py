@@ -1,6 +1,7 @@
 """The command line: help, bad input, and smoke runs of train, eval, play and bench on tiny sizes."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -250,3 +251,19 @@ def test_bench_train_refuses_options_its_preset_cannot_run(capsys, tmp_path):
     assert code == 2 and "no such file" in err and "none.pt" in err
     code, _, err = run(["bench", "train", "--preset", "flat_blind", "--num-envs", "4", "--map-encoder", "8"], capsys)
     assert code == 2 and "allowed with preset 'hmap_gt'" in err
+
+
+def test_capped_openmp_threads_make_idle_workers_sleep_unless_the_user_chose(monkeypatch):
+    from sparsewalk.cli import main
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    assert main(["--help"]) == 0
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    main(["--help"])
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    monkeypatch.delenv("OMP_WAIT_POLICY")
+    main(["--help"])
+    assert "OMP_WAIT_POLICY" not in os.environ

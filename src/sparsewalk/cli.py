@@ -1188,7 +1188,18 @@ COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "ter
             "report": _report, "pretrain": _pretrain}
 
 
+def share_cores_quietly() -> None:
+    """With OMP_NUM_THREADS set (the cores are shared, e.g. an eval beside a training run), make idle OpenMP
+    workers sleep rather than spin (OMP_WAIT_POLICY=PASSIVE, unless set). Some parallel regions start a team
+    whatever the thread settings, and on the 2-core host its spinning worker took half a core: a depth-student
+    sweep beside a teacher sweep ran at 6.8 s per step, and at 1.1 with PASSIVE (docs/model.md). It only takes
+    effect before torch is first imported."""
+    if os.environ.get("OMP_NUM_THREADS") and "OMP_WAIT_POLICY" not in os.environ:
+        os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
+
+
 def main(argv: list[str] | None = None) -> int:
+    share_cores_quietly()
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help"):
         print(USAGE)
