@@ -18,7 +18,14 @@ for kind in teacher student; do
   done
   d=$WORK/campaign_$kind
   mkdir -p "$d"
-  cp "$run/config.json" "$run/metrics.jsonl" "checkpoints/campaign/$kind/policy.pt" "$d/"
+  cp "$run/config.json" "checkpoints/campaign/$kind/policy.pt" "$d/"
+  # the curves up to the committed policy's iteration (the run may have trained on since)
+  python - "$run/metrics.jsonl" "$d/policy.pt" "$d/metrics.jsonl" <<'PY'
+import json, sys, torch
+upto = torch.load(sys.argv[2], weights_only=False, map_location="cpu").get("iteration", 10**12)
+rows = [line for line in open(sys.argv[1]) if line.strip() and json.loads(line).get("iteration", 0) <= upto]
+open(sys.argv[3], "w").writelines(rows)
+PY
   cp "checkpoints/campaign/$kind/sweep.json" "$d/crossing_report.json"
   runs+=("$d")
 done
