@@ -267,3 +267,20 @@ def test_capped_openmp_threads_make_idle_workers_sleep_unless_the_user_chose(mon
     monkeypatch.delenv("OMP_WAIT_POLICY")
     main(["--help"])
     assert "OMP_WAIT_POLICY" not in os.environ
+
+
+def test_the_default_torch_threads_follow_omp_num_threads(monkeypatch):
+    from sparsewalk.train.trainer import set_threads
+
+    before = torch.get_num_threads()
+    try:
+        monkeypatch.setenv("OMP_NUM_THREADS", "1")
+        set_threads(0)
+        assert torch.get_num_threads() == 1
+        set_threads(2)
+        assert torch.get_num_threads() == 2  # an explicit count wins
+        monkeypatch.setenv("OMP_NUM_THREADS", "junk")
+        set_threads(0)
+        assert torch.get_num_threads() >= 1
+    finally:
+        torch.set_num_threads(before)

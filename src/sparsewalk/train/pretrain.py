@@ -499,6 +499,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         if recording:
             ckpt.atomic_write_bytes(Path(recording), lambda f: torch.save(rec.state_dict(), f))
     record_s = time.perf_counter() - t0
+    if threads:  # again: after a recording, the training ran with a 2-thread OpenMP team beside the teacher run
+        torch.set_num_threads(threads)
     if extra_recordings:
         recs = [rec]
         for path in extra_recordings:

@@ -79,7 +79,10 @@ def _raise_interrupt(signum, frame) -> None:
 
 
 def set_threads(n: int) -> None:
-    torch.set_num_threads(n or os.cpu_count() or 1)
+    """torch's threads: ``n``, or (0) OMP_NUM_THREADS when it is set, else every core. A command beside another
+    job (OMP_NUM_THREADS=1) then stays on its core: the evals had asked for every core whatever it said."""
+    env = os.environ.get("OMP_NUM_THREADS", "")
+    torch.set_num_threads(n or (int(env) if env.isdigit() and int(env) > 0 else 0) or os.cpu_count() or 1)
 
 
 WARM_START_LR = 1e-5
