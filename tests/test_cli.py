@@ -284,3 +284,25 @@ def test_the_default_torch_threads_follow_omp_num_threads(monkeypatch):
         assert torch.get_num_threads() >= 1
     finally:
         torch.set_num_threads(before)
+
+
+def test_training_keeps_its_thread_count_when_another_library_changes_it(monkeypatch, tiny_cfg):
+    """numba's first kernels start the OpenMP pool that torch shares at numba's count: the trainer sets its own
+    again before collecting and before updating (else a resumed run would sum in another order)."""
+    from sparsewalk.train.trainer import make_trainer
+
+    before = torch.get_num_threads()
+    try:
+        monkeypatch.setenv("OMP_NUM_THREADS", "1")
+        t = make_trainer(tiny_cfg, quiet=True)
+        assert t.threads == 1
+        torch.set_num_threads(2)  # what the numba pool's start does
+        seen = []
+        collect, update = t.collect, t.update
+        t.collect = lambda: (seen.append(torch.get_num_threads()), collect())[1]
+        t.update = lambda: (seen.append(torch.get_num_threads()), torch.set_num_threads(2), update())[2]
+        t.train_iteration()
+        t.env.close()
+        assert seen == [1, 1]
+    finally:
+        torch.set_num_threads(before)

@@ -222,6 +222,60 @@ def test_trcr_epochs_need_a_reconstructor():
         ModelConfig(trcr_epochs=-1)
 
 
+@pytest.mark.parametrize("kw", [{}, {"map_source": "ground_truth"}, {"map_source": "depth_gru"}, {"refine": False},
+                                {"trcr_memory": "mlp"}, {"trcr_proprio": False}])
+def test_sequence_equals_step_by_step(kw):
+    """PaperPolicy.sequence (the replay: only the GRUs step by step) is the same maths as T calls of step with the
+    states zeroed after each episode end, the latent's sampled noise included."""
+    pol = make_policy(**kw)
+    T, B = 7, 3
+    g = torch.Generator().manual_seed(3)
+    history, depth = torch.randn(T, B, 450, generator=g), torch.rand(T, B, 2, 58, 87, generator=g) - 0.5
+    gt = torch.randn(T, B, 33, 17, generator=g)
+    use_gt = torch.rand(T, B, generator=g) < 0.5
+    dones = torch.zeros(T, B)
+    dones[2, 0] = dones[4, 2] = 1.0
+    h0 = {"prop": torch.randn(B, 128, generator=g), "trcr": torch.randn(B, 128, generator=g)}
+    with torch.no_grad():
+        seq = pol.sequence(history, h0, dones, gt_map=gt, use_gt=use_gt, sample=True,
+                           gen=torch.Generator().manual_seed(5), depth=depth)
+        gen, h, steps = torch.Generator().manual_seed(5), dict(h0), []
+        for t in range(T):
+            out = pol.step(history[t], depth[t], h, gt_map=gt[t], use_gt=use_gt[t], sample=True, gen=gen)
+            h = {k: v * (1 - dones[t])[:, None] for k, v in out["state"].items()}
+            steps.append(out)
+    for k in ("mean", "actor_in", "rough", "refined"):
+        if steps[0][k] is None:
+            assert seq[k] is None
+        else:
+            torch.testing.assert_close(seq[k], torch.stack([o[k] for o in steps]), rtol=1e-5, atol=1e-5)
+    for k in steps[0]["est"]:
+        torch.testing.assert_close(seq[k], torch.stack([o["est"][k] for o in steps]), rtol=1e-5, atol=1e-5)
+    for k in h:
+        torch.testing.assert_close(seq["state"][k], h[k], rtol=1e-5, atol=1e-5)
+
+
+def test_map_tokens_carry_their_zone_and_old_checkpoints_load_unchanged():
+    """ModelConfig.map_positions: a learnable embedding per map token, zero at the start; a state dict written
+    without it (before session 21) loads with zeros and acts as the model without positions."""
+    old = make_policy(map_positions=False)
+    new = make_policy()
+    assert old.estimator.map_encoder.pos is None and new.estimator.map_encoder.pos.shape == (45, 64)
+    new.load_state_dict(old.state_dict())  # no 'pos' key in it
+    assert torch.count_nonzero(new.estimator.map_encoder.pos) == 0
+    B = 3
+    args = (torch.randn(B, 450), torch.rand(B, 2, 58, 87) - 0.5, old.initial_state(B))
+    gt = torch.randn(B, 33, 17)
+    with torch.no_grad():
+        torch.testing.assert_close(new.step(*args, gt_map=gt)["mean"], old.step(*args, gt_map=gt)["mean"])
+        # with an embedding, the same patch in another zone gives another token: a bag of patches has none
+        enc = new.estimator.map_encoder
+        enc.pos.normal_()
+        flat = torch.zeros(1, 33, 17)
+        assert not torch.allclose(enc(flat)[0, 0], enc(flat)[0, 22])
+        assert torch.allclose(old.estimator.map_encoder(flat)[0, 22], old.estimator.map_encoder(flat)[0, 23])
+
+
 def test_cached_depth_features_equal_running_the_cnn_on_every_frame():
     from sparsewalk.algo.paper_ppo import PaperPPO
 

@@ -147,26 +147,14 @@ class PaperPPO(PPO):
         return f[rank[last.reshape(-1)]].view(T, B, -1)
 
     def replay(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:
-        """Run the policy over all T steps of ``envs``; returns (T, B, ...) outputs, and under 'state' the
-        recurrent states after the last step (zeroed where it ended an episode)."""
-        pol = self.policy
+        """Run the policy over all T steps of ``envs`` (:meth:`PaperPolicy.sequence`: the GRUs step by step, every
+        other block batched over T x B); returns (T, B, ...) outputs, and under 'state' the recurrent states
+        after the last step (zeroed where it ended an episode)."""
         h = {k: v[envs] for k, v in st.h0.items()}
-        feats = self._depth_features(st, envs)
-        outs = []
-        for t in range(st.T):
-            out = pol.step(st.history[t, envs], None, h, gt_map=targets_from_critic(st.critic_obs[t, envs])["hb"],
-                           use_gt=st.use_gt[t, envs], sample=True, gen=gen,
-                           depth_features=None if feats is None else feats[t])
-            keep = (1.0 - st.dones[t, envs])[:, None]
-            h = {k: v * keep for k, v in out["state"].items()}
-            outs.append(out)
-        stack = {k: torch.stack([o[k] for o in outs]) for k in ("mean", "actor_in")}
-        for k in ("rough", "refined"):
-            stack[k] = torch.stack([o[k] for o in outs]) if outs[0][k] is not None else None
-        for k in outs[0]["est"]:
-            stack[k] = torch.stack([o["est"][k] for o in outs])
-        stack["state"] = h
-        return stack
+        return self.policy.sequence(st.history[:, envs], h, st.dones[:, envs],
+                                    gt_map=targets_from_critic(st.critic_obs[:, envs])["hb"],
+                                    use_gt=st.use_gt[:, envs], sample=True, gen=gen,
+                                    depth_features=self._depth_features(st, envs))
 
     def _ppo_losses(self, st: SequenceStorage, envs: torch.Tensor, mean: torch.Tensor) -> dict[str, torch.Tensor]:
         """PPO surrogate, value and entropy for the (T, B, 12) action means ``mean`` of ``envs``."""

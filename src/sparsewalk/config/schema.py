@@ -691,6 +691,11 @@ class ModelConfig:
     """Size of the VAE latent z and of the encodings z^b and z^f (the paper's 16)."""
     unet_channels: int = 4
     """Base channels of the U-Net refine decoder (its width is the main CPU cost)."""
+    map_positions: bool = True
+    """A learnable position embedding added to each of the 45 map tokens before the self-attention, so that a
+    token says which local zone it encodes (as in the cross-modal transformer the paper cites, Yang et al. 2021).
+    Zero at the start, so that a checkpoint written without it loads and acts unchanged. False: tokens without
+    positions, as before session 21, when attention and mean pooling saw a bag of patches (docs/model.md)."""
     kl_weight: float = 0.001
     """Weight of the KL term of the VAE latent."""
     joint_minibatches: int = 0

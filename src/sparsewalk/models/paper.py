@@ -38,6 +38,10 @@ HF = 4 * FOOT_SHAPE[0] * FOOT_SHAPE[1]
 HIDDEN = 128
 """GRU width of both recurrent encoders (Table 5: GRU {1, 128})."""
 TOKEN = 64
+POS_GAIN = 30.0
+"""The map tokens' position embedding is stored divided by this (an equalised learning rate): Adam moves every
+weight by about the learning rate per step, and an embedding that starts at zero beside tokens of about 0.15
+would take thousands of steps to matter. Measured offline from a student trained without it (docs/model.md)."""
 
 
 def conv_out(n: int, k: int, s: int, p: int) -> int:
@@ -152,17 +156,26 @@ class DepthGRU(nn.Module):
 
 
 class MapEncoder(nn.Module):
-    """(B, 33, 17) map -> (B, 45, 64) tokens (Table 5 map CNN, read as in the module doc)."""
+    """(B, 33, 17) map -> (B, 45, 64) tokens (Table 5 map CNN, read as in the module doc), each plus a learnable
+    embedding of its zone when ``positions`` (``ModelConfig.map_positions``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, positions: bool = True) -> None:
         super().__init__()
         self.net = nn.Sequential(nn.Conv2d(1, 32, 7, 2, 3), nn.ELU(), nn.MaxPool2d(3, 1, 1),
                                  nn.Conv2d(32, 64, 3, 2, 1), nn.ELU())
         self.to(memory_format=torch.channels_last)
+        n = conv_out(conv_out(BODY_SHAPE[0], 7, 2, 3), 3, 2, 1) * conv_out(conv_out(BODY_SHAPE[1], 7, 2, 3), 3, 2, 1)
+        self.pos = nn.Parameter(torch.zeros(n, TOKEN)) if positions else None
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:
+        # a checkpoint written before the embedding existed: zeros, i.e. exactly the model it was
+        if self.pos is not None and prefix + "pos" not in state_dict:
+            state_dict[prefix + "pos"] = torch.zeros_like(self.pos)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def forward(self, hmap: torch.Tensor) -> torch.Tensor:
-        x = self.net(hmap[:, None].contiguous(memory_format=torch.channels_last))
-        return x.flatten(2).transpose(1, 2)
+        x = self.net(hmap[:, None].contiguous(memory_format=torch.channels_last)).flatten(2).transpose(1, 2)
+        return x if self.pos is None else x + POS_GAIN * self.pos
 
 
 class Fusion(nn.Module):
@@ -203,7 +216,7 @@ class IEEstimator(nn.Module):
         self.latent = L
         self.prop_mlp = mlp(history * PROPRIO_DIM, (256,), 128)
         self.prop_gru = Recurrent(128, True)
-        self.map_encoder = MapEncoder() if use_map else None
+        self.map_encoder = MapEncoder(cfg.map_positions) if use_map else None
         self.extra = nn.Linear(extra_dim, TOKEN) if extra_dim else None  # w/o T-RCr: the depth GRU as a token
         self.fusion = Fusion()
         self.z_head = nn.Linear(HIDDEN, 2 * L)
@@ -219,9 +232,11 @@ class IEEstimator(nn.Module):
         return self.prop_gru(nn.functional.elu(self.prop_mlp(history)), h)
 
     def estimate(self, z_prop: torch.Tensor, hmap: torch.Tensor | None, extra: torch.Tensor | None = None,
-                 sample: bool = False, gen: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                 sample: bool = False, gen: torch.Generator | None = None,
+                 noise: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """z_prop (B, 128), hmap (B, 33, 17) -> the estimates; ``sample`` draws z by reparameterisation
-        (training), else z is the mean."""
+        (training), else z is the mean. ``noise`` (B, latent) is the standard normal draw to use (else drawn
+        from ``gen``)."""
         tokens = self.map_encoder(hmap) if self.map_encoder is not None else None
         if self.extra is not None:
             e = self.extra(extra)[:, None]
@@ -229,7 +244,9 @@ class IEEstimator(nn.Module):
         zt = self.fusion(z_prop, tokens)
         mu, logvar = self.z_head(zt).chunk(2, -1)
         logvar = logvar.clamp(-10.0, 4.0)
-        z = mu + torch.randn(mu.shape, generator=gen) * (0.5 * logvar).exp() if sample else mu
+        if sample and noise is None:
+            noise = torch.randn(mu.shape, generator=gen)
+        z = mu + noise * (0.5 * logvar).exp() if sample else mu
         v, zb, zf = self.v_head(zt), self.zb_head(zt), self.zf_head(zt)
         return {"z": z, "mu": mu, "logvar": logvar, "v": v, "zb": zb, "zf": zf,
                 "hb": self.hb_dec(zb).view(-1, *BODY_SHAPE), "hf": self.hf_dec(zf),
@@ -302,6 +319,68 @@ class PaperPolicy(nn.Module):
         actor_in = torch.cat([x[:, -PROPRIO_DIM:], est["mu"], est["v"], est["zf"], est["zb"]], -1)
         return {"mean": self.actor(actor_in), "actor_in": actor_in, "rough": rough, "refined": refined, "est": est,
                 "state": {"prop": h_prop, "trcr": h_trcr}}
+
+    def sequence(self, history: torch.Tensor, state: dict[str, torch.Tensor], dones: torch.Tensor,
+                 gt_map: torch.Tensor | None = None, use_gt: torch.Tensor | None = None, sample: bool = False,
+                 gen: torch.Generator | None = None, depth_features: torch.Tensor | None = None,
+                 depth: torch.Tensor | None = None) -> dict:
+        """:meth:`step` over T steps at once, with the recurrent states zeroed after each step where ``dones``
+        (T, B) is 1, as a rollout's replay does. Inputs as :meth:`step`'s with a leading T; ``depth_features``
+        (T, B, F), or ``depth`` (T, B, 2, H, W) for the CNN here. Returns :meth:`step`'s outputs stacked to
+        (T, B, ...) ('est' flattened into the dict) and under 'state' the states after the last step, zeroed
+        where it ended an episode.
+
+        The same maths as T calls of :meth:`step` (the tests hold them equal, the latent's noise included:
+        it is drawn step by step from ``gen`` in the same order), but only the two GRU cells run step by step;
+        every feed-forward block runs once on all T x B samples, which is what makes the update fast."""
+        T, B = history.shape[:2]
+        flat = lambda x: x.reshape(T * B, *x.shape[2:])  # noqa: E731
+        x = self.prop_norm(flat(history)).view(T, B, -1)
+        e = self.estimator
+        pre = nn.functional.elu(e.prop_mlp(flat(x))).view(T, B, -1)
+        keep = (1.0 - dones.float())[..., None]
+        h_prop, h_mem = state["prop"], state["trcr"]
+        z_prop = []
+        for t in range(T):
+            y, h_prop = e.prop_gru(pre[t], h_prop)
+            z_prop.append(y)
+            h_prop = h_prop * keep[t]
+        z_prop = torch.stack(z_prop)
+        rough = refined = extra = None
+        if self.trcr is not None or self.depth_gru is not None:
+            mem = self.trcr if self.trcr is not None else self.depth_gru
+            if depth_features is None:
+                depth_features = mem.cnn(flat(depth)).view(T, B, -1)
+            feats = depth_features
+            if self.trcr is not None and self.trcr.use_prop:
+                feats = torch.cat([nn.functional.elu(self.trcr.prop_mlp(flat(z_prop))).view(T, B, -1), feats], -1)
+            z_mem = []
+            for t in range(T):
+                y, h_mem = mem.memory(feats[t], h_mem)
+                z_mem.append(y)
+                h_mem = h_mem * keep[t]
+            z_mem = torch.stack(z_mem)
+            if self.trcr is not None:
+                rough, refined = self.trcr.decode(flat(z_mem))
+                hmap = refined
+                if use_gt is not None and gt_map is not None:
+                    hmap = torch.where(flat(use_gt)[:, None, None], flat(gt_map), refined)
+                rough, refined = rough.view(T, B, *BODY_SHAPE), refined.view(T, B, *BODY_SHAPE)
+            else:
+                extra, hmap = flat(z_mem), None
+        else:
+            hmap = flat(gt_map)
+            for t in range(T):  # no memory of its own: the state only follows the episode ends, as in a replay
+                h_mem = h_mem * keep[t]
+        noise = None
+        if sample:
+            noise = flat(torch.stack([torch.randn(B, e.latent, generator=gen) for _ in range(T)]))
+        est = e.estimate(flat(z_prop), hmap, extra, sample=sample, gen=gen, noise=noise)
+        actor_in = torch.cat([flat(x)[:, -PROPRIO_DIM:], est["mu"], est["v"], est["zf"], est["zb"]], -1)
+        out = {k: v.view(T, B, *v.shape[1:]) for k, v in est.items()}
+        out |= {"mean": self.actor(actor_in).view(T, B, -1), "actor_in": actor_in.view(T, B, -1),
+                "rough": rough, "refined": refined, "state": {"prop": h_prop, "trcr": h_mem}}
+        return out
 
     def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
         return self.critic(self.critic_norm(critic_obs)).squeeze(-1)

@@ -78,11 +78,14 @@ def _raise_interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
-def set_threads(n: int) -> None:
+def set_threads(n: int) -> int:
     """torch's threads: ``n``, or (0) OMP_NUM_THREADS when it is set, else every core. A command beside another
-    job (OMP_NUM_THREADS=1) then stays on its core: the evals had asked for every core whatever it said."""
+    job (OMP_NUM_THREADS=1) then stays on its core: the evals had asked for every core whatever it said. Returns
+    the count set."""
     env = os.environ.get("OMP_NUM_THREADS", "")
-    torch.set_num_threads(n or (int(env) if env.isdigit() and int(env) > 0 else 0) or os.cpu_count() or 1)
+    n = n or (int(env) if env.isdigit() and int(env) > 0 else 0) or os.cpu_count() or 1
+    torch.set_num_threads(n)
+    return n
 
 
 WARM_START_LR = 1e-5
@@ -120,7 +123,7 @@ class Trainer:
     def __init__(self, cfg: Config, resume: bool = False, quiet: bool = False) -> None:
         self.run_dir = Path(cfg.train.run_dir)
         self.quiet = quiet
-        set_threads(cfg.train.torch_threads)
+        self.threads = set_threads(cfg.train.torch_threads)
         self.rank, self.world_size = dist.world()
         payload = None
         if resume:
@@ -324,10 +327,19 @@ class Trainer:
         self.policy.train()
         return self.ppo.update(self.storage, self.gen)
 
+    def _keep_threads(self) -> None:
+        """The first numba kernels of a process start its OpenMP pool, which torch shares, at numba's own thread
+        count: without this the networks would run on another count than asked, and sum in another order than a
+        resumed run's (resumes are bit-exact)."""
+        if torch.get_num_threads() != self.threads:
+            torch.set_num_threads(self.threads)
+
     def train_iteration(self) -> dict[str, float]:
         t0 = time.perf_counter()
+        self._keep_threads()
         stats = self.collect()
         t1 = time.perf_counter()
+        self._keep_threads()
         stats |= self.update()
         self._check_finite(stats)
         t2 = time.perf_counter()

@@ -1,0 +1,98 @@
+"""Why and where a policy falls on one crossing-eval cell: for every robot that falls in its first episode, the
+termination test that fired (roll, pitch, torso contact, base height), how far into the sparse part it got, and
+the pose at the fall (roll, pitch, base height, the feet's lateral offsets and heights). Prints a table of the
+causes and of the fall positions, and with ``--out`` writes every fall as JSON.
+
+    python scripts/fall_causes.py --checkpoint checkpoints/campaign/teacher/policy.pt --terrain balance_beams --level 6
+
+A diagnostic for choosing the next recipe change (docs/terrain.md), not a metric: the eval's own figures come from
+`sparsewalk eval`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+
+import torch
+
+
+CAUSES = ("roll", "pitch", "torso_contact", "base_height")
+
+
+def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: int, seed: int,
+               vx: float = 0.8) -> tuple[list[dict], int]:
+    from sparsewalk.env.env import LocomotionEnv
+    from sparsewalk.eval.crossing import SUCCESS_DISTANCE, crossing_config
+    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+
+    policy, cfg, _ = load_policy(checkpoint)
+    env = LocomotionEnv(crossing_config(cfg, terrain, level, robots, tiles, vx), seed=seed)
+    tc = env.cfg.env.termination
+    seen: dict[str, torch.Tensor] = {}
+    inner = env._terminated
+
+    def spy(s):  # the state that ended an episode is read here, before the env resets it
+        seen["causes"] = torch.stack([s.rpy[:, 0].abs() > tc.max_roll, s.rpy[:, 1].abs() > tc.max_pitch,
+                                      s.torso_contact, s.base_pos[:, 2] < tc.min_base_height], -1)
+        seen["pose"] = torch.cat([s.base_pos, s.rpy[:, :2], s.foot_pos[..., 1] - s.base_pos[:, None, 1],
+                                  s.foot_pos[..., 2]], -1)
+        return inner(s)
+
+    env._terminated = spy
+    act = deterministic_actor(policy)
+    obs = env.reset()
+    start = env.pool.sparse_start[env.tile]
+    live = torch.ones(env.num_envs, dtype=torch.bool)
+    falls = []
+    with torch.no_grad():
+        for step in range(env.max_episode_steps):
+            res = env.step(act(obs))
+            ended = res.terminated | res.truncated
+            act.done(ended)
+            for i in (live & res.terminated).nonzero().squeeze(-1).tolist():
+                p = seen["pose"][i].tolist()
+                falls.append({"robot": i, "step": step + 1, "progress_m": round(p[0] - float(start[i]), 3),
+                              "causes": [c for c, on in zip(CAUSES, seen["causes"][i].tolist()) if on],
+                              "y": round(p[1], 3), "z": round(p[2], 3), "roll": round(p[3], 3),
+                              "pitch": round(p[4], 3), "feet_dy": [round(v, 3) for v in p[5:9]],
+                              "feet_z": [round(v, 3) for v in p[9:13]]})
+            crossed = live & ~ended & (env.state.base_pos[:, 0] >= start + SUCCESS_DISTANCE)
+            live &= ~(ended | crossed)
+            obs = res.obs
+            if not live.any():
+                break
+    env.close()
+    return falls, robots
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--terrain", default="balance_beams")
+    p.add_argument("--level", type=int, default=6)
+    p.add_argument("--robots", type=int, default=20)
+    p.add_argument("--tiles", type=int, default=2)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--out", default=None, help="write every fall as JSON here")
+    a = p.parse_args()
+    falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed)
+    print(f"{a.terrain} level {a.level}: {len(falls)} of {n} robots fell")
+    causes = Counter("+".join(f["causes"]) or "?" for f in falls)
+    for c, k in causes.most_common():
+        print(f"  {c:30s} {k}")
+    if falls:
+        prog = sorted(f["progress_m"] for f in falls)
+        print(f"  progress at the fall [m]: min {prog[0]:.2f}  median {prog[len(prog) // 2]:.2f}  max {prog[-1]:.2f}")
+        print("  robot step progress  y      z     roll   pitch  feet_dy (FL FR RL RR)      feet_z")
+        for f in falls[:30]:
+            print(f"  {f['robot']:5d} {f['step']:4d} {f['progress_m']:6.2f} {f['y']:6.3f} {f['z']:5.2f} "
+                  f"{f['roll']:6.2f} {f['pitch']:6.2f}  {f['feet_dy']}  {f['feet_z']}")
+    if a.out:
+        with open(a.out, "w") as fh:
+            json.dump(falls, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
