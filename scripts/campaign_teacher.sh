@@ -13,5 +13,5 @@ RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher18}
 RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35
         --env.curriculum.revisit-focus 0.75 --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16
         --env.curriculum.class-weights 0.7 0.15 0.15 --env.curriculum.arrival-level peers
-        --train.save-interval 25)
+        --env.curriculum.spawn-y-jitter 0.2 --train.save-interval 25)
 campaign_train "$RUN_DIR" checkpoints/campaign/teacher/policy.pt "${RECIPE[@]}" "$@"

@@ -5,6 +5,9 @@ causes and of the fall positions, and with ``--out`` writes every fall as JSON.
 
     python scripts/fall_causes.py --checkpoint checkpoints/campaign/teacher/policy.pt --terrain balance_beams --level 6
 
+``--tile FIELD=LO,HI`` changes a range of the tiles (a what-if, e.g. ``--tile height_variation=0,0`` for flat
+tops), which tells a feature of the tiles that topples the policy from one it copes with.
+
 A diagnostic for choosing the next recipe change (docs/terrain.md), not a metric: the eval's own figures come from
 `sparsewalk eval`.
 """
@@ -12,6 +15,7 @@ A diagnostic for choosing the next recipe change (docs/terrain.md), not a metric
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from collections import Counter
 
@@ -22,13 +26,17 @@ CAUSES = ("roll", "pitch", "torso_contact", "base_height")
 
 
 def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: int, seed: int,
-               vx: float = 0.8) -> tuple[list[dict], int]:
+               vx: float = 0.8, tile_changes: dict | None = None) -> tuple[list[dict], int]:
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.eval.crossing import SUCCESS_DISTANCE, crossing_config
     from sparsewalk.eval.policy_io import deterministic_actor, load_policy
 
     policy, cfg, _ = load_policy(checkpoint)
-    env = LocomotionEnv(crossing_config(cfg, terrain, level, robots, tiles, vx), seed=seed)
+    ecfg = crossing_config(cfg, terrain, level, robots, tiles, vx)
+    if tile_changes:  # a what-if on other tiles than Appendix B's (the eval's own figures never do this)
+        ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(
+            ecfg.env, terrain_cfg=dataclasses.replace(ecfg.env.terrain_cfg, **tile_changes)))
+    env = LocomotionEnv(ecfg, seed=seed)
     tc = env.cfg.env.termination
     seen: dict[str, torch.Tensor] = {}
     inner = env._terminated
@@ -76,8 +84,14 @@ def main() -> None:
     p.add_argument("--tiles", type=int, default=2)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", default=None, help="write every fall as JSON here")
+    p.add_argument("--tile", action="append", default=[], metavar="FIELD=LO,HI",
+                   help="what-if: set a TerrainConfig range, e.g. height_variation=0,0 (repeatable)")
     a = p.parse_args()
-    falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed)
+    changes = {}
+    for item in a.tile:
+        field, _, value = item.partition("=")
+        changes[field] = tuple(float(v) for v in value.split(","))
+    falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed, tile_changes=changes)
     print(f"{a.terrain} level {a.level}: {len(falls)} of {n} robots fell")
     causes = Counter("+".join(f["causes"]) or "?" for f in falls)
     for c, k in causes.most_common():

@@ -344,6 +344,25 @@ def test_spawn_on_track_starts_on_a_foothold_and_leaves_the_level_alone(terrain_
     env.close()
 
 
+def test_spawn_y_jitter_moves_starts_sideways_on_the_platform_and_never_in_the_eval(terrain_cfg):
+    from sparsewalk.config import ConfigError
+    from sparsewalk.eval.crossing import crossing_config
+
+    e = terrain_cfg.env
+    cfg = dataclasses.replace(terrain_cfg, env=dataclasses.replace(
+        e, num_envs=32, curriculum=dataclasses.replace(e.curriculum, spawn_y_jitter=0.2)))
+    env = LocomotionEnv(cfg, seed=0)
+    env.reset()
+    dy = env.backend.qpos[:, 1] - env.pool.spawn[env.tile, 1]
+    assert bool((dy.abs() <= 0.2 + 1e-6).all()) and float(dy.abs().max()) > 0.1 and float(dy.std()) > 0.05
+    assert torch.allclose(env.spawn_xy[:, 1], env.backend.qpos[:, 1].float())
+    assert torch.all(env.backend.qpos[:, 0] < env.pool.sparse_start[env.tile])  # still on the start platform
+    env.close()
+    assert crossing_config(cfg, "gaps", 2, 4, 1, 0.8).env.curriculum.spawn_y_jitter == 0.0
+    with pytest.raises(ConfigError, match="spawn_y_jitter"):
+        dataclasses.replace(e.curriculum, spawn_y_jitter=-0.1)
+
+
 def test_heightmap_encoder_trains_loads_exports_and_is_refused_elsewhere(terrain_cfg, tmp_path):
     from sparsewalk.algo.actor_critic import MapEncodedMLP, in_features
     from sparsewalk.config import ConfigError

@@ -324,6 +324,10 @@ class CurriculumConfig:
     spawn_on_track: float = 0.0
     """Probability that an env starts on a random foothold of the sparse part (centred on a stone or beam at
     least 0.15 m wide) instead of the start platform; such episodes do not move the level curriculum."""
+    spawn_y_jitter: float = 0.0
+    """Half-width [m] of a uniform lateral offset of the start on the start platform (0: the tile's centre line,
+    as the eval always starts). A training aid: a policy that always starts on the centre line can cross by a
+    memorised motion instead of finding the footholds in its map (docs/terrain.md)."""
     adaptive_types: float = 0.0
     """Share of the progressive curriculum's draws among the advanced sparse types (higher-randomness stones,
     balance beams, stepping beams) weighted by how often each type fails: a type is drawn with probability
@@ -361,6 +365,8 @@ class CurriculumConfig:
     """Soft terrain: an env moves down a level if more than this share of its touchdowns were over pits."""
 
     def __post_init__(self) -> None:
+        _check(isinstance(self.spawn_y_jitter, (int, float)) and 0 <= self.spawn_y_jitter <= 1.0,
+               "CurriculumConfig.spawn_y_jitter", self.spawn_y_jitter, "a half-width in [0, 1] m")
         _check(0 <= self.spawn_on_track <= 1, "CurriculumConfig.spawn_on_track", self.spawn_on_track,
                "a probability in [0, 1]")
         _check(0 <= self.soft_promote_miss <= self.soft_demote_miss <= 1,

@@ -458,6 +458,9 @@ class LocomotionEnv:
             self.misses[ids] = 0.0
             self.tile[ids] = tiles
             self.spawn_xy[ids] = self.pool.spawn[tiles]
+            jitter = self.cfg.env.curriculum.spawn_y_jitter
+            if jitter > 0:  # drawn only when on: the random stream of other runs is unchanged
+                self.spawn_xy[ids, 1] += (torch.rand(k, generator=g) * 2 - 1) * jitter
             qpos[:, :2] = self.spawn_xy[ids]
             qpos[:, 2] = self.spawn_height
             p_track = self.cfg.env.curriculum.spawn_on_track

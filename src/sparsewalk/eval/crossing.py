@@ -63,7 +63,8 @@ def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: i
         depth=dataclasses.replace(e.depth, noise_scale=(1.0, 1.0)),
         commands=dataclasses.replace(e.commands, lin_vel_x=(vx, vx), min_forward=0.0, resample_s=1e9),
         # every robot starts on the start platform, whatever share of on-track starts it trained with
-        curriculum=dataclasses.replace(e.curriculum, variants=tiles, level_curriculum=False, spawn_on_track=0.0),
+        curriculum=dataclasses.replace(e.curriculum, variants=tiles, level_curriculum=False, spawn_on_track=0.0,
+                                       spawn_y_jitter=0.0),
     ))
 
 

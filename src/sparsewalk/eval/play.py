@@ -25,7 +25,7 @@ def play(checkpoint: str, out: str, *, seconds: float = 10.0, vx: float = 1.0, y
     if terrain is not None:  # one tile of this type and level; the command stays forward
         ec = dataclasses.replace(ec, terrain=terrain, level=level,
                                  curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False,
-                                                                spawn_on_track=0.0))
+                                                                spawn_on_track=0.0, spawn_y_jitter=0.0))
         yaw = 0.0
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(
         ec, num_envs=1, randomization=dataclasses.replace(ec.randomization, enabled=False),
@@ -66,7 +66,8 @@ def one_tile_config(cfg, terrain: str, level: int, *, episode_s: float | None = 
     ec = dataclasses.replace(
         ec, num_envs=1, terrain=terrain, level=level, privileged_heightmaps=True, terrain_cfg=TerrainConfig(),
         depth=ec.depth if depth is None else depth,
-        curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False, spawn_on_track=0.0),
+        curriculum=dataclasses.replace(ec.curriculum, variants=1, level_curriculum=False, spawn_on_track=0.0,
+                                       spawn_y_jitter=0.0),
         randomization=dataclasses.replace(ec.randomization, enabled=False),
         commands=dataclasses.replace(ec.commands, resample_s=1e9),
         termination=ec.termination if episode_s is None else dataclasses.replace(ec.termination,
