@@ -253,6 +253,17 @@ class IEEstimator(nn.Module):
                 "next_obs": self.next_obs(torch.cat([z, v, zf, zb], -1))}
 
 
+def _unroll(cell: Recurrent, x: torch.Tensor, h: torch.Tensor, keep: torch.Tensor):
+    """``cell`` over inputs x (T, B, in) from state h (B, 128): outputs (T, B, 128) and the last state, the state
+    multiplied by ``keep`` (T, B, 1) after every step (0 where an episode ended)."""
+    ys = []
+    for t in range(x.shape[0]):
+        y, h = cell(x[t], h)
+        ys.append(y)
+        h = h * keep[t]
+    return torch.stack(ys), h
+
+
 class PaperPolicy(nn.Module):
     """The whole deployable model plus the critic.
 
@@ -340,12 +351,7 @@ class PaperPolicy(nn.Module):
         pre = nn.functional.elu(e.prop_mlp(flat(x))).view(T, B, -1)
         keep = (1.0 - dones.float())[..., None]
         h_prop, h_mem = state["prop"], state["trcr"]
-        z_prop = []
-        for t in range(T):
-            y, h_prop = e.prop_gru(pre[t], h_prop)
-            z_prop.append(y)
-            h_prop = h_prop * keep[t]
-        z_prop = torch.stack(z_prop)
+        z_prop, h_prop = _unroll(e.prop_gru, pre, h_prop, keep)
         rough = refined = extra = None
         if self.trcr is not None or self.depth_gru is not None:
             mem = self.trcr if self.trcr is not None else self.depth_gru
@@ -354,12 +360,7 @@ class PaperPolicy(nn.Module):
             feats = depth_features
             if self.trcr is not None and self.trcr.use_prop:
                 feats = torch.cat([nn.functional.elu(self.trcr.prop_mlp(flat(z_prop))).view(T, B, -1), feats], -1)
-            z_mem = []
-            for t in range(T):
-                y, h_mem = mem.memory(feats[t], h_mem)
-                z_mem.append(y)
-                h_mem = h_mem * keep[t]
-            z_mem = torch.stack(z_mem)
+            z_mem, h_mem = _unroll(mem.memory, feats, h_mem, keep)
             if self.trcr is not None:
                 rough, refined = self.trcr.decode(flat(z_mem))
                 hmap = refined
