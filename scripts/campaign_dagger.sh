@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# One DAgger round of the depth student's offline distillation (docs/model.md, "Offline distillation of the whole
+# student"): record 200,000 env steps with the latest student driving a share of the steps and the teacher's
+# actions as labels, then train the student on that recording and the latest other ones, in one process.
+#   SEED    tile seed of the new recording (required: one per round, never reused)
+#   STUDENT the student to start from and to drive (default: the newest ~/campaign/pretrain/student_r*.pt, else
+#           checkpoints/campaign/student/policy.pt)
+#   SHARE   share of the steps the student drives (default 0.9)
+#   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core)
+#   KEEP    how many recordings to train on, the new one included (default 3; each holds about 1.6 GB in memory)
+#   THREADS torch, numba and physics threads (default 1: the teacher run has the other core)
+# Writes ~/campaign/pretrain/rec_s$SEED.pt and student_r$SEED.pt (+ .json, after every epoch). Run it in the
+# background: SEED=31 nohup scripts/campaign_dagger.sh > ~/campaign/dagger_s31.log 2>&1 &
+set -euo pipefail
+cd "$(dirname "$0")/.."
+: "${SEED:?set SEED, the tile seed of the new recording}"
+DIR=${DIR:-$HOME/campaign/pretrain}
+SHARE=${SHARE:-0.9} EPOCHS=${EPOCHS:-8} KEEP=${KEEP:-3} THREADS=${THREADS:-1}
+export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
+mkdir -p "$DIR"
+if [ -z "${STUDENT:-}" ]; then
+  STUDENT=$(ls -t "$DIR"/student_r*.pt 2>/dev/null | head -1 || true)
+  STUDENT=${STUDENT:-checkpoints/campaign/student/policy.pt}
+fi
+REC=$DIR/rec_s$SEED.pt
+[ -e "$REC" ] && { echo "$REC exists: pick a new SEED" >&2; exit 2; }
+# the KEEP - 1 newest recordings that hold the student's targets (the DAgger ones and later)
+EXTRA=$(python - "$DIR" $((KEEP - 1)) <<'PY'
+import sys
+from pathlib import Path
+from sparsewalk.train.pretrain import Recording
+import torch
+d, n = Path(sys.argv[1]), int(sys.argv[2])
+keep = []
+for p in sorted(d.glob("rec_s*.pt"), key=lambda p: p.stat().st_mtime, reverse=True):
+    if len(keep) >= n:
+        break
+    st = torch.load(p, map_location="cpu", weights_only=False, mmap=True)
+    if all(st.get(k) is not None for k in Recording.STUDENT_FIELDS):
+        keep.append(str(p))
+print(",".join(keep))
+PY
+)
+echo "round: student $STUDENT driving $SHARE, new recording $REC, also training on: ${EXTRA:-none}"
+exec sparsewalk pretrain --teacher checkpoints/hmap_gt/policy.pt --student "$STUDENT" --driver "$STUDENT" \
+  --driver-share "$SHARE" --recording "$REC" ${EXTRA:+--extra-recordings "$EXTRA"} --out "$DIR/student_r$SEED.pt" \
+  --envs 500 --steps 400 --tiles 8 --seed "$SEED" --stage student --epochs "$EPOCHS" --lr 3e-4 --threads "$THREADS"
