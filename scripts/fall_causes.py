@@ -22,9 +22,6 @@ from collections import Counter
 import torch
 
 
-CAUSES = ("roll", "pitch", "torso_contact", "base_height")
-
-
 def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: int, seed: int,
                vx: float = 0.8, tile_changes: dict | None = None) -> tuple[list[dict], int]:
     from sparsewalk.env.env import LocomotionEnv
@@ -37,13 +34,11 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
         ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(
             ecfg.env, terrain_cfg=dataclasses.replace(ecfg.env.terrain_cfg, **tile_changes)))
     env = LocomotionEnv(ecfg, seed=seed)
-    tc = env.cfg.env.termination
-    seen: dict[str, torch.Tensor] = {}
+    seen: dict = {}
     inner = env._terminated
 
     def spy(s):  # the state that ended an episode is read here, before the env resets it
-        seen["causes"] = torch.stack([s.rpy[:, 0].abs() > tc.max_roll, s.rpy[:, 1].abs() > tc.max_pitch,
-                                      s.torso_contact, s.base_pos[:, 2] < tc.min_base_height], -1)
+        seen["causes"] = env.termination_causes(s)
         seen["pose"] = torch.cat([s.base_pos, s.rpy[:, :2], s.foot_pos[..., 1] - s.base_pos[:, None, 1],
                                   s.foot_pos[..., 2]], -1)
         return inner(s)
@@ -62,7 +57,7 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
             for i in (live & res.terminated).nonzero().squeeze(-1).tolist():
                 p = seen["pose"][i].tolist()
                 falls.append({"robot": i, "step": step + 1, "progress_m": round(p[0] - float(start[i]), 3),
-                              "causes": [c for c, on in zip(CAUSES, seen["causes"][i].tolist()) if on],
+                              "causes": [c for c, on in seen["causes"].items() if bool(on[i])],
                               "y": round(p[1], 3), "z": round(p[2], 3), "roll": round(p[3], 3),
                               "pitch": round(p[4], 3), "feet_dy": [round(v, 3) for v in p[5:9]],
                               "feet_z": [round(v, 3) for v in p[9:13]]})

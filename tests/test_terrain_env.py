@@ -77,6 +77,8 @@ def test_a_foot_in_a_pit_terminates_when_asked(terrain_cfg):
     assert not env._terminated(s).any()  # standing on the platform
     s.foot_pos[3, 2, 2] = -0.2  # one foot 0.2 m below the tops, base still up
     assert env._terminated(s).tolist() == [i == 3 for i in range(8)]
+    causes = env.termination_causes(s)  # what scripts/fall_causes.py reports: the test that fired
+    assert causes["foot_in_pit"].tolist() == [i == 3 for i in range(8)] and not causes["roll"].any()
     env.close()
     # the crossing eval keeps the paper's falls
     assert crossing_config(cfg, "gaps", 3, 4, 1, 0.8).env.termination.foot_in_pit == 0.0

@@ -382,15 +382,19 @@ class LocomotionEnv:
             feet_edge=feet_edge,
         )
 
-    def _terminated(self, s: RobotState) -> torch.Tensor:
+    def termination_causes(self, s: RobotState) -> dict[str, torch.Tensor]:
+        """Each termination test that is on, by name: (N,) bool, True where it fires on the state ``s``."""
         tc = self.cfg.env.termination
-        fall = (s.rpy[:, 0].abs() > tc.max_roll) | (s.rpy[:, 1].abs() > tc.max_pitch)
+        causes = {"roll": s.rpy[:, 0].abs() > tc.max_roll, "pitch": s.rpy[:, 1].abs() > tc.max_pitch}
         if tc.torso_contact:
-            fall |= s.torso_contact
-        fall |= s.base_pos[:, 2] < tc.min_base_height
+            causes["torso_contact"] = s.torso_contact
+        causes["base_height"] = s.base_pos[:, 2] < tc.min_base_height
         if tc.foot_in_pit > 0 and self.pool is not None:
-            fall |= (s.foot_pos[..., 2] < -tc.foot_in_pit).any(-1) & ~self.soft
-        return fall
+            causes["foot_in_pit"] = (s.foot_pos[..., 2] < -tc.foot_in_pit).any(-1) & ~self.soft
+        return causes
+
+    def _terminated(self, s: RobotState) -> torch.Tensor:
+        return torch.stack(list(self.termination_causes(s).values())).any(0)
 
     def _critic_obs(self, s: RobotState, clean: torch.Tensor | None = None) -> torch.Tensor:
         """[o_t, s_t] for the critic; ``clean`` is o_t when the caller has already computed it."""

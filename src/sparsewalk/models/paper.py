@@ -371,8 +371,7 @@ class PaperPolicy(nn.Module):
                 extra, hmap = flat(z_mem), None
         else:
             hmap = flat(gt_map)
-            for t in range(T):  # no memory of its own: the state only follows the episode ends, as in a replay
-                h_mem = h_mem * keep[t]
+            h_mem = h_mem * keep.prod(0)  # no memory of its own: the state only follows the episode ends
         noise = None
         if sample:
             noise = flat(torch.stack([torch.randn(B, e.latent, generator=gen) for _ in range(T)]))
