@@ -5,8 +5,11 @@
 #   SEED    tile seed of the new recording (required: one per round, never reused)
 #   STUDENT the student to start from and to drive (default: the newest ~/campaign/pretrain/student_r*.pt, else
 #           checkpoints/campaign/student/policy.pt)
+#   TEACHER the labeller (default checkpoints/campaign/teacher/policy.pt, the campaign teacher; rounds 1-5 used
+#           checkpoints/hmap_gt/policy.pt, its ancestor at iteration 228, weaker on balance beams levels 0-2)
 #   SHARE   share of the steps the student drives (default 0.9)
-#   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core)
+#   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core); 0: record
+#           only (rounds in parallel on both cores, then one training run over them all)
 #   KEEP    how many recordings to train on, the new one included (default 3; each holds about 1.6 GB in memory)
 #   THREADS torch, numba and physics threads (default 1: the teacher run has the other core)
 # Writes ~/campaign/pretrain/rec_s$SEED.pt and student_r$SEED.pt (+ .json, after every epoch). Run it in the
@@ -15,6 +18,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 : "${SEED:?set SEED, the tile seed of the new recording}"
 DIR=${DIR:-$HOME/campaign/pretrain}
+TEACHER=${TEACHER:-checkpoints/campaign/teacher/policy.pt}
 SHARE=${SHARE:-0.9} EPOCHS=${EPOCHS:-8} KEEP=${KEEP:-3} THREADS=${THREADS:-1}
 export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 mkdir -p "$DIR"
@@ -41,7 +45,7 @@ for p in sorted(d.glob("rec_s*.pt"), key=lambda p: p.stat().st_mtime, reverse=Tr
 print(",".join(keep))
 PY
 )
-echo "round: student $STUDENT driving $SHARE, new recording $REC, also training on: ${EXTRA:-none}"
-exec sparsewalk pretrain --teacher checkpoints/hmap_gt/policy.pt --student "$STUDENT" --driver "$STUDENT" \
+echo "round: teacher $TEACHER, student $STUDENT driving $SHARE, new recording $REC, also training on: ${EXTRA:-none}"
+exec sparsewalk pretrain --teacher "$TEACHER" --student "$STUDENT" --driver "$STUDENT" \
   --driver-share "$SHARE" --recording "$REC" ${EXTRA:+--extra-recordings "$EXTRA"} --out "$DIR/student_r$SEED.pt" \
   --envs 500 --steps 400 --tiles 8 --seed "$SEED" --stage student --epochs "$EPOCHS" --lr 3e-4 --threads "$THREADS"

@@ -244,3 +244,20 @@ def test_recordings_concatenate_side_by_side_for_daggers_aggregated_data_set(sma
     assert "wrote " + str(d / "c.pt") + " (210 env steps recorded" in capsys.readouterr().out
     assert main(args[:6] + [str(d / "nope.pt")] + args[7:]) == 2
     assert "no recording at " + str(d / "nope.pt") in capsys.readouterr().err
+
+
+def test_pretrain_epochs_0_records_only(small, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.train.pretrain import Recording
+
+    d = small["dir"]
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--levels", "0", "--envs", "5", "--steps", "6",
+            "--tiles", "1", "--epochs", "0", "--out", str(d / "never.pt"), "--seed", "5"]
+    assert main(args) == 2  # nothing would be kept
+    assert "--epochs=0" in capsys.readouterr().err
+    assert main(args + ["--recording", str(d / "only.pt")]) == 0
+    assert "nothing trained" in capsys.readouterr().out
+    st = torch.load(d / "only.pt", weights_only=False)
+    assert Recording.from_state_dict(st).steps == 30 and not (d / "never.pt").exists()
+    assert main(args + ["--recording", str(d / "only.pt")]) == 2  # an existing recording: nothing to record
+    assert "exists already" in capsys.readouterr().err

@@ -624,3 +624,24 @@ def test_fused_heightmap_kernel_matches_the_torch_path():
     # float32 (torch) and float64 (numba) rounding may put a point that sits exactly on a cell border into
     # the neighbouring cell; everything else is identical
     assert ((fused - ref).abs() > 1e-6).float().mean() < 1e-3
+
+
+def test_every_tile_model_shares_one_mjdata_layout():
+    """The CPU backend steps every tile (and soft terrain's flat model) with one MjData per thread: their layouts
+    must match, which the padding boxes' collision bit keeps (MuJoCo 4.2's rollout refuses a mismatch)."""
+    import mujoco
+
+    from sparsewalk.config import get_preset
+    from sparsewalk.terrain.world import TerrainPool
+
+    cfg = get_preset("hmap_gt")
+    pool = TerrainPool(TERRAIN_TYPES, cfg.env.terrain_cfg, cfg.sim, 1, 0, (0, 9))
+    models = list(pool.models) + [pool.soft_model(cfg.sim)]
+    assert len({(m.nbvh, m.nbvhstatic, m.nbuffer, m.ngeom) for m in models}) == 1
+    # and the padding still never collides: no robot or tile geom has the padding's bit in its conaffinity
+    from sparsewalk.terrain.world import PADDING_CONTYPE
+
+    m = models[0]
+    pad = np.array([mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(m.ngeom)])
+    assert (m.geom_conaffinity & PADDING_CONTYPE == 0).all() and (m.geom_contype[np.char.startswith(pad, "tile_box")]
+                                                                   == PADDING_CONTYPE).any()

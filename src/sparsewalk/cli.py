@@ -215,6 +215,8 @@ class PretrainCommand:
     gt_share: float = 0.3
     """--stage student: share of the env time lines whose estimator sees the ground-truth H^b (AdaSmpl's switch)."""
     epochs: int = 10
+    """Passes over the recordings; 0: record only (needs --recording), e.g. several DAgger recordings in parallel
+    before one training run over them all."""
     batch_envs: int = 32
     """Env time lines per minibatch."""
     chunk: int = 24
@@ -823,9 +825,12 @@ def _pretrain(argv: list[str]) -> int:
 
     from sparsewalk.train.pretrain import run_pretrain
 
-    for name in ("envs", "steps", "tiles", "epochs", "batch_envs", "chunk"):
+    for name in ("envs", "steps", "tiles", "batch_envs", "chunk"):
         if getattr(cmd, name) < 1:
             raise ConfigError(f"invalid value --{name.replace('_', '-')}={getattr(cmd, name)}: allowed an integer >= 1")
+    if cmd.epochs < 0 or (cmd.epochs == 0 and not cmd.recording):
+        raise ConfigError(f"invalid value --epochs={cmd.epochs}: allowed an integer >= 1, or 0 (record only) with "
+                          "--recording FILE to keep the recording")
     if (cmd.noise < 0 or cmd.lr <= 0 or cmd.threads < 0 or not 0 < cmd.lr_decay <= 1 or not 0 <= cmd.gt_share <= 1
             or not 0 <= cmd.driver_share <= 1):
         raise ConfigError(f"invalid pretrain option (--noise {cmd.noise}, --lr {cmd.lr}, --lr-decay {cmd.lr_decay}, "
@@ -843,6 +848,9 @@ def _pretrain(argv: list[str]) -> int:
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share, threads=cmd.threads,
                         extra_recordings=tuple(str(Path(p).expanduser()) for p in cmd.extra_recordings.split(",")
                                                if p))
+    if not cmd.epochs:
+        print(f"wrote {cmd.recording} ({info['recorded_env_steps']:,} env steps; --epochs 0: nothing trained)")
+        return 0
     last = info["rows"][-1]
     print(f"wrote {cmd.out} ({info['recorded_env_steps']:,} env steps recorded, {cmd.epochs} epochs)")
     if "val_mae" in last:

@@ -27,6 +27,13 @@ STONE_RGBA = (0.55, 0.58, 0.52, 1.0)
 PLATFORM_RGBA = (0.42, 0.45, 0.50, 1.0)
 
 
+# The padding boxes' collision bit: one no geom has in its conaffinity (the robot's and the tiles' use 1 and 2), so
+# they never collide, but not 0, which would leave them out of the static bounding-volume hierarchy: the tile
+# models then differ in nbvh and so in their mjData layout, which one shared MjData per thread must not (MuJoCo
+# 4.2's rollout refuses it; earlier versions ran it).
+PADDING_CONTYPE = 4
+
+
 def build_tile_model(layout: TileLayout, sim: SimConfig, num_boxes: int) -> mujoco.MjModel:
     """Compile the robot with this tile's boxes (padded to ``num_boxes``); the floor plane becomes the pit."""
     spec = mujoco.MjSpec.from_file(str(lite3.MJCF_PATH))
@@ -46,7 +53,8 @@ def build_tile_model(layout: TileLayout, sim: SimConfig, num_boxes: int) -> mujo
             )
         else:  # padding: same geom count for every tile, never collides, not drawn
             spec.worldbody.add_geom(name=f"tile_box_{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.01, 0.01],
-                                    pos=[0.0, 0.0, -50.0], contype=0, conaffinity=0, rgba=[0, 0, 0, 0])
+                                    pos=[0.0, 0.0, -50.0], contype=PADDING_CONTYPE, conaffinity=0,
+                                    rgba=[0, 0, 0, 0])
     return spec.compile()
 
 

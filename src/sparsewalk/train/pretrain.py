@@ -451,7 +451,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
     but the critic ('student'), written to ``out`` as a slim policy that ``--train.init-from`` takes, after every
-    epoch. Also writes ``out`` with suffix .json: the settings and one row per epoch. ``threads`` > 0 also sets the
+    epoch. Also writes ``out`` with suffix .json: the settings and one row per epoch. ``epochs`` 0 records only
+    (into ``recording``, which must be new) and trains nothing. ``threads`` > 0 also sets the
     recording's physics threads (``sim.nthread``; 0: every core)."""
     from pathlib import Path
 
@@ -467,6 +468,10 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         raise ConfigError(f"unknown stage {stage!r}: allowed {', '.join(STAGES)}")
     if Path(out).suffix != ".pt":
         raise ConfigError(f"invalid value --out={out!r}: allowed a path ending in .pt")
+    if epochs < 0 or (epochs == 0 and not recording):
+        raise ConfigError(f"invalid value epochs={epochs}: allowed >= 1, or 0 (record only) with a recording path")
+    if epochs == 0 and Path(recording).is_file():
+        raise ConfigError(f"epochs=0 records only, and {recording} exists already: allowed a new recording path")
     if student:
         policy, cfg, payload = load_policy(student)
         payload = {k: v for k, v in payload.items() if k not in ("format", "config_obj")}
@@ -499,6 +504,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         if recording:
             ckpt.atomic_write_bytes(Path(recording), lambda f: torch.save(rec.state_dict(), f))
     record_s = time.perf_counter() - t0
+    if not epochs:  # record only: the recording is the product
+        return {"teacher": teacher, "recorded_env_steps": rec.steps, "record_s": record_s, "recording": recording,
+                "rows": []}
     if threads:  # again: after a recording, the training ran with a 2-thread OpenMP team beside the teacher run
         torch.set_num_threads(threads)
     if extra_recordings:
