@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher18}
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher22}  # teacher18 (sessions 18-21) was lost with its host
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
 RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35
         --env.curriculum.revisit-focus 0.75 --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16
