@@ -253,6 +253,12 @@ def test_sequence_equals_step_by_step(kw):
         torch.testing.assert_close(seq[k], torch.stack([o["est"][k] for o in steps]), rtol=1e-5, atol=1e-5)
     for k in h:
         torch.testing.assert_close(seq["state"][k], h[k], rtol=1e-5, atol=1e-5)
+    if pol.trcr is not None:  # T-RCr's own replay (its training alone): the same maps and states
+        rec = pol.reconstruct_sequence(history, h0, dones, pol.trcr.cnn(depth.flatten(0, 1)).view(T, B, -1))
+        for k in ("rough", "refined"):
+            torch.testing.assert_close(rec[k], seq[k], rtol=1e-5, atol=1e-5)
+        for k in h:
+            torch.testing.assert_close(rec["state"][k], h[k], rtol=1e-5, atol=1e-5)
 
 
 def test_map_tokens_carry_their_zone_and_old_checkpoints_load_unchanged():

@@ -181,22 +181,11 @@ class PaperPPO(PPO):
         proprioception encoder without gradient, so only the reconstructor learns, from the rough MSE + the
         refined L1 against H^b. Same start states and episode-end resets as :meth:`replay`."""
         pol = self.policy
-        trcr = pol.trcr
-        h_prop, h = st.h0["prop"][envs], st.h0["trcr"][envs]
-        feats = self._depth_features(st, envs)
-        rough, refined = [], []
-        for t in range(st.T):
-            keep = (1.0 - st.dones[t, envs])[:, None]
-            with torch.no_grad():
-                z_prop, h_prop = pol.estimator.encode_prop(pol.prop_norm(st.history[t, envs]), h_prop)
-                h_prop = h_prop * keep
-            r, f, h = trcr(None, z_prop, h, feats[t])
-            h = h * keep
-            rough.append(r)
-            refined.append(f)
+        out = pol.reconstruct_sequence(st.history[:, envs], {k: v[envs] for k, v in st.h0.items()},
+                                       st.dones[:, envs], self._depth_features(st, envs))
+        rough, refined = out["rough"], out["refined"]
         hb = targets_from_critic(st.critic_obs[:, envs])["hb"]
-        L = {f"trcr_{k}": v for k, v in map_losses(torch.stack(rough), torch.stack(refined), hb,
-                                                     trcr.use_refine).items()}
+        L = {f"trcr_{k}": v for k, v in map_losses(rough, refined, hb, pol.trcr.use_refine).items()}
         L["total"] = sum(L.values())
         return L
 

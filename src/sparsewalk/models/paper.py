@@ -346,21 +346,16 @@ class PaperPolicy(nn.Module):
         every feed-forward block runs once on all T x B samples, which is what makes the update fast."""
         T, B = history.shape[:2]
         flat = lambda x: x.reshape(T * B, *x.shape[2:])  # noqa: E731
-        x = self.prop_norm(flat(history)).view(T, B, -1)
         e = self.estimator
-        pre = nn.functional.elu(e.prop_mlp(flat(x))).view(T, B, -1)
         keep = (1.0 - dones.float())[..., None]
-        h_prop, h_mem = state["prop"], state["trcr"]
-        z_prop, h_prop = _unroll(e.prop_gru, pre, h_prop, keep)
+        x, z_prop, h_prop = self._prop_sequence(history, state["prop"], keep)
+        h_mem = state["trcr"]
         rough = refined = extra = None
         if self.trcr is not None or self.depth_gru is not None:
             mem = self.trcr if self.trcr is not None else self.depth_gru
             if depth_features is None:
                 depth_features = mem.cnn(flat(depth)).view(T, B, -1)
-            feats = depth_features
-            if self.trcr is not None and self.trcr.use_prop:
-                feats = torch.cat([nn.functional.elu(self.trcr.prop_mlp(flat(z_prop))).view(T, B, -1), feats], -1)
-            z_mem, h_mem = _unroll(mem.memory, feats, h_mem, keep)
+            z_mem, h_mem = self._memory_sequence(z_prop, depth_features, h_mem, keep)
             if self.trcr is not None:
                 rough, refined = self.trcr.decode(flat(z_mem))
                 hmap = refined
@@ -381,6 +376,42 @@ class PaperPolicy(nn.Module):
         out |= {"mean": self.actor(actor_in).view(T, B, -1), "actor_in": actor_in.view(T, B, -1),
                 "rough": rough, "refined": refined, "state": {"prop": h_prop, "trcr": h_mem}}
         return out
+
+    def _prop_sequence(self, history: torch.Tensor, h_prop: torch.Tensor, keep: torch.Tensor):
+        """The proprioception encoder over T steps: raw o^H1 (T, B, D) -> (normalised o^H1, z^prop (T, B, 128),
+        the last state); the MLP batched over T x B, the GRU step by step with the state times ``keep``."""
+        T, B = history.shape[:2]
+        x = self.prop_norm(history.reshape(T * B, -1))
+        pre = nn.functional.elu(self.estimator.prop_mlp(x)).view(T, B, -1)
+        z_prop, h_prop = _unroll(self.estimator.prop_gru, pre, h_prop, keep)
+        return x.view(T, B, -1), z_prop, h_prop
+
+    def _memory_sequence(self, z_prop: torch.Tensor, depth_features: torch.Tensor, h: torch.Tensor,
+                         keep: torch.Tensor):
+        """T-RCr's memory (or the 2D-GRU of w/o T-RCr) over T steps: CNN features (T, B, F) and z^prop -> the
+        memory's outputs (T, B, 128) and its last state."""
+        mem = self.trcr if self.trcr is not None else self.depth_gru
+        feats = depth_features
+        if self.trcr is not None and self.trcr.use_prop:
+            T, B = z_prop.shape[:2]
+            z = nn.functional.elu(self.trcr.prop_mlp(z_prop.reshape(T * B, -1))).view(T, B, -1)
+            feats = torch.cat([z, feats], -1)
+        return _unroll(mem.memory, feats, h, keep)
+
+    def reconstruct_sequence(self, history: torch.Tensor, state: dict[str, torch.Tensor], dones: torch.Tensor,
+                             depth_features: torch.Tensor) -> dict:
+        """T-RCr alone over T steps (its own training: ``--model.trcr-epochs``, ``pretrain --stage
+        reconstructor``): z^prop from the proprioception encoder without gradient, so only the reconstructor
+        learns. Inputs as :meth:`sequence`'s; returns 'rough', 'refined' (T, B, 33, 17) and 'state'. The same
+        maths as T calls of :meth:`step`, the decoders batched over T x B."""
+        T, B = history.shape[:2]
+        keep = (1.0 - dones.float())[..., None]
+        with torch.no_grad():
+            _, z_prop, h_prop = self._prop_sequence(history, state["prop"], keep)
+        z_mem, h_mem = self._memory_sequence(z_prop, depth_features, state["trcr"], keep)
+        rough, refined = self.trcr.decode(z_mem.reshape(T * B, -1))
+        return {"rough": rough.view(T, B, *BODY_SHAPE), "refined": refined.view(T, B, *BODY_SHAPE),
+                "state": {"prop": h_prop, "trcr": h_mem}}
 
     def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
         return self.critic(self.critic_norm(critic_obs)).squeeze(-1)

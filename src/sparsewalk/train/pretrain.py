@@ -186,24 +186,14 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
 def _replay(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, h_prop: torch.Tensor,
             h: torch.Tensor):
     """T-RCr over steps [t0, t1) of ``envs`` from the states (h_prop, h): (rough, refined) (T', B, 33, 17) and
-    the states after t1 - 1 (z^prop without gradient: the proprioception encoder is not trained here). The same
-    maths as :meth:`TerrainReconstructor.forward` step by step, with the depth CNN and the decoders
-    (:meth:`TerrainReconstructor.decode`) batched over all T' x B samples outside the recurrent loop."""
-    trcr = policy.trcr
+    the states after t1 - 1 (:meth:`PaperPolicy.reconstruct_sequence`: z^prop without gradient, the proprioception
+    encoder is not trained here), each recorded depth pair through the CNN once."""
     idx = rec.frame[t0:t1, envs]
     uniq, inv = torch.unique(idx, return_inverse=True)
-    feats = trcr.cnn(rec.frames[uniq].float())[inv]  # (T', B, F)
-    z_all = []
-    for i, t in enumerate(range(t0, t1)):
-        keep = (~rec.dones[t, envs]).float()[:, None]
-        with torch.no_grad():
-            z_prop, h_prop = policy.estimator.encode_prop(policy.prop_norm(rec.history[t, envs].float()), h_prop)
-        z, h = trcr.encode(feats[i], z_prop, h)
-        z_all.append(z)
-        h_prop, h = h_prop * keep, h * keep
-    Tn, B = idx.shape
-    rough, refined = trcr.decode(torch.cat(z_all))
-    return rough.view(Tn, B, *BODY_SHAPE), refined.view(Tn, B, *BODY_SHAPE), h_prop, h
+    feats = policy.trcr.cnn(rec.frames[uniq].float())[inv]  # (T', B, F)
+    out = policy.reconstruct_sequence(rec.history[t0:t1, envs].float(), {"prop": h_prop, "trcr": h},
+                                      rec.dones[t0:t1, envs], feats)
+    return out["rough"], out["refined"], out["state"]["prop"], out["state"]["trcr"]
 
 
 def _held_out(rec: Recording, val_share: float) -> tuple[torch.Tensor, torch.Tensor]:
