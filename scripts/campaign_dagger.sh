@@ -10,7 +10,8 @@
 #   SHARE   share of the steps the student drives (default 0.9)
 #   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core); 0: record
 #           only (rounds in parallel on both cores, then one training run over them all)
-#   KEEP    how many recordings to train on, the new one included (default 3; each holds about 1.6 GB in memory)
+#   KEEP    how many recordings to train on, the new one included (default 3; each holds about 1.7 GB in memory,
+#           mapped from its file since session 22: 4.2 GB before)
 #   THREADS torch, numba and physics threads (default 1: the teacher run has the other core)
 # Writes ~/campaign/pretrain/rec_s$SEED.pt and student_r$SEED.pt (+ .json, after every epoch). Run it in the
 # background: SEED=31 nohup scripts/campaign_dagger.sh > ~/campaign/dagger_s31.log 2>&1 &

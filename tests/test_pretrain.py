@@ -261,3 +261,10 @@ def test_pretrain_epochs_0_records_only(small, capsys):
     assert Recording.from_state_dict(st).steps == 30 and not (d / "never.pt").exists()
     assert main(args + ["--recording", str(d / "only.pt")]) == 2  # an existing recording: nothing to record
     assert "exists already" in capsys.readouterr().err
+    # a round that records (the new file then mapped back from disk) and trains on it beside the earlier one
+    more = args[:args.index("--epochs")] + ["--epochs", "1", "--batch-envs", "4", "--seed", "6", "--out",
+                                           str(d / "s.pt"), "--recording", str(d / "new.pt"), "--extra-recordings",
+                                           str(d / "only.pt")]
+    assert main(more) == 0
+    assert "(60 env steps recorded, 1 epochs)" in capsys.readouterr().out
+    assert Recording.from_state_dict(torch.load(d / "new.pt", weights_only=False)).steps == 30

@@ -417,7 +417,9 @@ def evaluate_student(policy, rec: Recording, cfg: Config, envs: torch.Tensor, ch
             "val_action_mse": float(act.mean()), "val_action_mse_cells": _per_cell(rec, envs, act)}
 
 
-def _read_recording(path: str) -> Recording:
+def _read_recording(path: str, mmap: bool = False) -> Recording:
+    """The recording at ``path``; ``mmap``: its tensors map the file (read when touched, from the page cache),
+    so that concatenating several holds one copy of them in memory, not two."""
     from pathlib import Path
 
     from sparsewalk.train import checkpoint as ckpt
@@ -426,7 +428,7 @@ def _read_recording(path: str) -> Recording:
         raise ckpt.CheckpointError(f"no recording at {path}: allowed a file written by `sparsewalk pretrain "
                                    "--recording PATH`")
     try:
-        return Recording.from_state_dict(torch.load(path, weights_only=False))
+        return Recording.from_state_dict(torch.load(path, weights_only=False, mmap=mmap))
     except (OSError, RuntimeError, EOFError, pickle.UnpicklingError) as e:
         raise ckpt.CheckpointError(f"cannot read the recording {path}: {e} (delete it to record anew)") from e
 
@@ -477,10 +479,10 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         payload = {"config": cfg.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0}
     t0 = time.perf_counter()
     if recording and Path(recording).is_file():
-        rec = _read_recording(recording)
+        rec, recorded = _read_recording(recording, mmap=bool(extra_recordings)), False
         print(f"recording {recording}: {rec.steps:,} env steps, {len(rec.frames):,} depth frame pairs", flush=True)
     else:
-        drv = None
+        drv, recorded = None, True
         if driver:
             drv, dcfg, _ = load_policy(driver)
             if getattr(drv, "trcr", None) is None or dcfg.env.depth != cfg.env.depth:
@@ -500,12 +502,15 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     if threads:  # again: after a recording, the training ran with a 2-thread OpenMP team beside the teacher run
         torch.set_num_threads(threads)
     if extra_recordings:
-        recs = [rec]
+        # every part mapped from its file, the new one too once written: the concatenation is the only copy in memory
+        recs = [_read_recording(recording, mmap=True) if recording and recorded else rec]
+        del rec
         for path in extra_recordings:
-            recs.append(_read_recording(path))
+            recs.append(_read_recording(path, mmap=True))
             print(f"recording {path}: {recs[-1].steps:,} env steps, {len(recs[-1].frames):,} depth frame pairs",
                   flush=True)
         rec = Recording.concat(recs)
+        del recs
     info = {"teacher": teacher, "student": student or f"new {preset}", "recorded_env_steps": rec.steps,
             **({"extra_recordings": list(extra_recordings)} if extra_recordings else {}),
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
