@@ -5,8 +5,10 @@
 #   SEED    tile seed of the new recording (required: one per round, never reused)
 #   STUDENT the student to start from and to drive (default: the newest ~/campaign/pretrain/student_r*.pt, else
 #           checkpoints/campaign/student/policy.pt)
-#   TEACHER the labeller (default checkpoints/campaign/teacher/policy.pt, the campaign teacher; rounds 1-5 used
-#           checkpoints/hmap_gt/policy.pt, its ancestor at iteration 228, weaker on balance beams levels 0-2)
+#   TEACHER the labeller (default checkpoints/hmap_gt/policy.pt, the campaign teacher at iteration 228, which
+#           rounds 1-5 and 7 used; round 6 tried the campaign's iteration 1309 and fell from 0.70 to 0.42 mean
+#           success, docs/model.md). Every recording trained on is relabelled by it (--relabel), whichever
+#           teacher recorded it.
 #   SHARE   share of the steps the student drives (default 0.9)
 #   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core); 0: record
 #           only (rounds in parallel on both cores, then one training run over them all)
@@ -19,7 +21,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 : "${SEED:?set SEED, the tile seed of the new recording}"
 DIR=${DIR:-$HOME/campaign/pretrain}
-TEACHER=${TEACHER:-checkpoints/campaign/teacher/policy.pt}
+TEACHER=${TEACHER:-checkpoints/hmap_gt/policy.pt}
 SHARE=${SHARE:-0.9} EPOCHS=${EPOCHS:-8} KEEP=${KEEP:-3} THREADS=${THREADS:-1}
 export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 mkdir -p "$DIR"
@@ -49,4 +51,4 @@ PY
 echo "round: teacher $TEACHER, student $STUDENT driving $SHARE, new recording $REC, also training on: ${EXTRA:-none}"
 exec sparsewalk pretrain --teacher "$TEACHER" --student "$STUDENT" --driver "$STUDENT" \
   --driver-share "$SHARE" --recording "$REC" ${EXTRA:+--extra-recordings "$EXTRA"} --out "$DIR/student_r$SEED.pt" \
-  --envs 500 --steps 400 --tiles 8 --seed "$SEED" --stage student --epochs "$EPOCHS" --lr 3e-4 --threads "$THREADS"
+  --envs 500 --steps 400 --tiles 8 --seed "$SEED" --stage student --relabel --epochs "$EPOCHS" --lr 3e-4 --threads "$THREADS"

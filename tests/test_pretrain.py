@@ -268,3 +268,26 @@ def test_pretrain_epochs_0_records_only(small, capsys):
     assert main(more) == 0
     assert "(60 env steps recorded, 1 epochs)" in capsys.readouterr().out
     assert Recording.from_state_dict(torch.load(d / "new.pt", weights_only=False)).steps == 30
+
+
+def test_relabel_recomputes_the_teacher_actions(small, capsys):
+    from sparsewalk.algo.paper_ppo import teacher_input
+    from sparsewalk.cli import main
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.train.pretrain import Recording
+
+    d, rec = small["dir"], small["rec"]
+    teacher = load_policy(small["teacher"])[0]
+    other = Recording.from_state_dict(rec.state_dict() | {"teacher_mu": torch.zeros_like(rec.teacher_mu)})
+    other.relabel(teacher)  # labelled by "another teacher" (zeros): back to this one's action means
+    want = teacher.action_mean(teacher_input(rec.history.float(), rec.critic.float()))
+    torch.testing.assert_close(other.teacher_mu.float(), want, atol=2e-3, rtol=2e-3)
+    torch.save(Recording.from_state_dict(rec.state_dict() | {"teacher_mu": torch.zeros_like(rec.teacher_mu)})
+               .state_dict(), d / "zeros.pt")
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--recording", str(d / "zeros.pt"), "--epochs", "1",
+            "--batch-envs", "4", "--out", str(d / "r.pt"), "--relabel"]
+    assert main(args + ["--stage", "student"]) == 0
+    assert "relabelled 150 env steps" in capsys.readouterr().out
+    assert json.loads((d / "r.json").read_text())["relabelled"] is True
+    assert main(args) == 2  # the reconstructor's stage has no actions to learn
+    assert "only --stage student" in capsys.readouterr().err

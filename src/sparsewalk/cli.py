@@ -212,6 +212,9 @@ class PretrainCommand:
     """What trains: 'reconstructor' (T-RCr alone, on its map losses) or 'student' (every block but the critic:
     T-RCr, the estimator and the actor, on the online distillation's losses with the teacher's recorded actions;
     needs a recording written since session 20)."""
+    relabel: bool = False
+    """--stage student: recompute the recordings' teacher actions with --teacher first (recordings labelled by
+    another teacher; about 20 s per 200,000 env steps)."""
     gt_share: float = 0.3
     """--stage student: share of the env time lines whose estimator sees the ground-truth H^b (AdaSmpl's switch)."""
     epochs: int = 10
@@ -846,6 +849,7 @@ def _pretrain(argv: list[str]) -> int:
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share, threads=cmd.threads,
+                        relabel=cmd.relabel,
                         extra_recordings=tuple(str(Path(p).expanduser()) for p in cmd.extra_recordings.split(",")
                                                if p))
     if not cmd.epochs:

@@ -90,6 +90,22 @@ class Recording:
             out[n] = torch.cat(parts, 1) if all(p is not None for p in parts) else None
         return cls(**out)
 
+    @torch.no_grad()
+    def relabel(self, teacher, chunk: int = 8192) -> None:
+        """``teacher_mu`` recomputed with ``teacher`` (a policy over the ground-truth maps) from the recorded
+        inputs (the o^H1 history and the critic input, fp16): a recording labelled by another teacher then
+        trains the student toward this one."""
+        from sparsewalk.algo.paper_ppo import teacher_input
+
+        if not self.has_student_targets:
+            raise ConfigError("this recording has no teacher actions to relabel (written before session 20)")
+        T, N = self.dones.shape
+        h, c = self.history.reshape(T * N, -1), self.critic.reshape(T * N, -1)
+        mu = torch.empty(T * N, 12, dtype=torch.float16)
+        for i in range(0, T * N, chunk):
+            mu[i:i + chunk] = teacher.action_mean(teacher_input(h[i:i + chunk].float(), c[i:i + chunk].float())).half()
+        self.teacher_mu = mu.view(T, N, 12)
+
     @property
     def has_student_targets(self) -> bool:
         return all(getattr(self, n) is not None for n in self.STUDENT_FIELDS)
@@ -438,7 +454,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
-                 extra_recordings: tuple[str, ...] = (), threads: int = 0, progress: bool = True) -> dict:
+                 extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
+                 progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
@@ -458,6 +475,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         raise ConfigError(f"--driver-share {driver_share} needs --driver (the student that drives that share)")
     if stage not in STAGES:
         raise ConfigError(f"unknown stage {stage!r}: allowed {', '.join(STAGES)}")
+    if relabel and stage != "student":
+        raise ConfigError(f"--relabel recomputes the teacher's actions, which only --stage student trains on (got "
+                          f"--stage {stage})")
     if Path(out).suffix != ".pt":
         raise ConfigError(f"invalid value --out={out!r}: allowed a path ending in .pt")
     if epochs < 0 or (epochs == 0 and not recording):
@@ -511,8 +531,14 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                   flush=True)
         rec = Recording.concat(recs)
         del recs
+    if relabel:  # the recordings' teacher actions from ``teacher``, whichever teacher recorded them
+        t_relabel = time.perf_counter()
+        rec.relabel(load_policy(teacher)[0])
+        print(f"relabelled {rec.steps:,} env steps with {teacher} in {time.perf_counter() - t_relabel:.0f} s",
+              flush=True)
     info = {"teacher": teacher, "student": student or f"new {preset}", "recorded_env_steps": rec.steps,
             **({"extra_recordings": list(extra_recordings)} if extra_recordings else {}),
+            **({"relabelled": True} if relabel else {}),
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
