@@ -291,3 +291,20 @@ def test_relabel_recomputes_the_teacher_actions(small, capsys):
     assert json.loads((d / "r.json").read_text())["relabelled"] is True
     assert main(args) == 2  # the reconstructor's stage has no actions to learn
     assert "only --stage student" in capsys.readouterr().err
+
+
+def test_keep_epochs_writes_every_epochs_policy_for_averaging(small, capsys):
+    from sparsewalk.cli import main
+
+    d = small["dir"]
+    torch.save(small["rec"].state_dict(), d / "k.pt")
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--recording", str(d / "k.pt"), "--epochs", "2",
+            "--batch-envs", "4", "--out", str(d / "kept.pt"), "--keep-epochs"]
+    assert main(args) == 0
+    e1, e2, last = (torch.load(d / n, weights_only=False) for n in ("kept.epoch1.pt", "kept.epoch2.pt", "kept.pt"))
+    assert (e1["pretrain"]["epochs_done"], e2["pretrain"]["epochs_done"]) == (1, 2)
+    for k, v in last["policy"].items():  # the last epoch's file is OUT itself
+        torch.testing.assert_close(e2["policy"][k], v)
+    assert any(not torch.equal(e1["policy"][k], v) for k, v in e2["policy"].items())  # the second epoch trained
+    assert main(args[:-3] + ["--out", str(d / "once.pt")]) == 0  # without the flag: OUT alone
+    assert not list(d.glob("once.epoch*.pt"))

@@ -215,6 +215,9 @@ class PretrainCommand:
     relabel: bool = False
     """--stage student: recompute the recordings' teacher actions with --teacher first (recordings labelled by
     another teacher; about 20 s per 200,000 env steps)."""
+    keep_epochs: bool = False
+    """Also keep the policy after every epoch, as OUT with suffix .epochN.pt (OUT is overwritten each epoch), for
+    `sparsewalk average` over a round's epochs."""
     gt_share: float = 0.3
     """--stage student: share of the env time lines whose estimator sees the ground-truth H^b (AdaSmpl's switch)."""
     epochs: int = 10
@@ -849,7 +852,7 @@ def _pretrain(argv: list[str]) -> int:
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share, threads=cmd.threads,
-                        relabel=cmd.relabel,
+                        relabel=cmd.relabel, keep_epochs=cmd.keep_epochs,
                         extra_recordings=tuple(str(Path(p).expanduser()) for p in cmd.extra_recordings.split(",")
                                                if p))
     if not cmd.epochs:

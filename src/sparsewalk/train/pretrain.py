@@ -455,13 +455,14 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
                  extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
-                 progress: bool = True) -> dict:
+                 keep_epochs: bool = False, progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
     but the critic ('student'), written to ``out`` as a slim policy that ``--train.init-from`` takes, after every
     epoch. Also writes ``out`` with suffix .json: the settings and one row per epoch. ``epochs`` 0 records only
-    (into ``recording``, which must be new) and trains nothing. ``threads`` > 0 also sets the
+    (into ``recording``, which must be new) and trains nothing. ``keep_epochs`` also writes every epoch's policy
+    beside ``out`` (suffix .epochN.pt), for weight averaging over a round. ``threads`` > 0 also sets the
     recording's physics threads (``sim.nthread``; 0: every core)."""
     from pathlib import Path
 
@@ -547,7 +548,10 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     def save(rows: list[dict]) -> None:  # after every epoch: an interrupted run keeps its last whole epoch
         info["rows"] = rows
         meta = {k: v for k, v in info.items() if k != "rows"} | {"epochs_done": len(rows)}
-        ckpt.save(Path(out), {**payload, "policy": policy.state_dict(), "pretrain": meta})
+        state = {**payload, "policy": policy.state_dict(), "pretrain": meta}
+        ckpt.save(Path(out), state)
+        if keep_epochs:
+            ckpt.save(Path(out).with_suffix(f".epoch{len(rows)}.pt"), state)
         ckpt.save_json(Path(out).with_suffix(".json"), info)
 
     common = dict(epochs=epochs, batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, seed=seed,
