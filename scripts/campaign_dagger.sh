@@ -15,6 +15,8 @@
 #   KEEP    how many recordings to train on, the new one included (default 3; each holds about 1.7 GB in memory,
 #           mapped from its file since session 22: 4.2 GB before)
 #   THREADS torch, numba and physics threads (default 1: the teacher run has the other core)
+# After a round, average it with the student it started from, 2:1 (sparsewalk average --checkpoints OLD OLD NEW):
+# in session 23 every round alone was worse online than its start, the 1:1 mean better, the 2:1 mean best.
 # Writes ~/campaign/pretrain/rec_s$SEED.pt and student_r$SEED.pt (+ .json, after every epoch). Run it in the
 # background: SEED=31 nohup scripts/campaign_dagger.sh > ~/campaign/dagger_s31.log 2>&1 &
 set -euo pipefail
