@@ -291,6 +291,9 @@ def test_relabel_recomputes_the_teacher_actions(small, capsys):
     assert json.loads((d / "r.json").read_text())["relabelled"] is True
     assert main(args) == 2  # the reconstructor's stage has no actions to learn
     assert "only --stage student" in capsys.readouterr().err
+    short = Recording.from_state_dict(rec.state_dict() | {"critic": rec.critic[..., :-5]})  # other map grids
+    with pytest.raises(ConfigError, match="the relabelling teacher takes .* inputs, but this recording gives"):
+        short.relabel(teacher)
 
 
 def test_keep_epochs_writes_every_epochs_policy_for_averaging(small, capsys):

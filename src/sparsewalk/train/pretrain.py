@@ -95,16 +95,23 @@ class Recording:
         """``teacher_mu`` recomputed with ``teacher`` (a policy over the ground-truth maps) from the recorded
         inputs (the o^H1 history and the critic input, fp16): a recording labelled by another teacher then
         trains the student toward this one."""
-        from sparsewalk.algo.paper_ppo import teacher_input
+        from sparsewalk.algo.actor_critic import in_features
+        from sparsewalk.algo.paper_ppo import HB_SLICE, teacher_input
 
         if not self.has_student_targets:
-            raise ConfigError("this recording has no teacher actions to relabel (written before session 20)")
+            raise ConfigError("this recording has no teacher actions to relabel (written before session 20): "
+                              "allowed a recording written since, with --stage student")
         T, N = self.dones.shape
         h, c = self.history.reshape(T * N, -1), self.critic.reshape(T * N, -1)
-        mu = torch.empty(T * N, 12, dtype=torch.float16)
+        want, got = in_features(teacher.actor), h.shape[-1] + c.shape[-1] - HB_SLICE.start
+        if want != got:
+            raise ConfigError(f"the relabelling teacher takes {want} inputs, but this recording gives {got} (o_t "
+                              f"history {h.shape[-1]} + maps {got - h.shape[-1]}): allowed a teacher of the "
+                              "recording's history length and heightmap grids")
+        mu = torch.empty(T * N, self.teacher_mu.shape[-1], dtype=torch.float16)
         for i in range(0, T * N, chunk):
             mu[i:i + chunk] = teacher.action_mean(teacher_input(h[i:i + chunk].float(), c[i:i + chunk].float())).half()
-        self.teacher_mu = mu.view(T, N, 12)
+        self.teacher_mu = mu.view(T, N, -1)
 
     @property
     def has_student_targets(self) -> bool:
