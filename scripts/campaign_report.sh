@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TEACHER_RUN=${TEACHER_RUN:-$HOME/campaign/teacher22}
-STUDENT_RUN=${STUDENT_RUN:-$HOME/campaign/student20}
+STUDENT_RUN=${STUDENT_RUN:-$HOME/campaign/student_s23}
 WORK=${WORK:-$HOME/campaign/report_runs}
 runs=()
 for kind in teacher student; do
