@@ -104,3 +104,17 @@ def test_sweep_summary_and_pit_split():
             del v["pit_depth"]
     rebuilt = pit_split(rows)
     assert rebuilt["shallow_tiles"] + rebuilt["deep_tiles"] <= 4
+
+
+def test_report_paths_keep_dots_inside_the_prefix_and_the_matrix_sits_beside_them(tmp_path):
+    from sparsewalk.eval.crossing import write_crossing
+    from sparsewalk.eval.locomotion import report_paths
+
+    assert report_paths(tmp_path / "s1_gt0.3") == (tmp_path / "s1_gt0.3.json", tmp_path / "s1_gt0.3.md")
+    assert report_paths(tmp_path / "sweep.json") == (tmp_path / "sweep.json", tmp_path / "sweep.md")
+    assert report_paths(tmp_path / "sweep.md") == (tmp_path / "sweep.json", tmp_path / "sweep.md")
+    rows = fake_rows()
+    a, _ = write_crossing(rows, tmp_path / "run_gt0", "a.pt")
+    b, _ = write_crossing(rows, tmp_path / "run_gt0.3", "b.pt")  # used to overwrite run_gt0.json
+    assert a != b and json.loads(a.read_text())["checkpoint"] == "a.pt"
+    assert matrix_path(b) == tmp_path / "run_gt0.3_matrix.png"

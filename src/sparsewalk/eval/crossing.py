@@ -209,8 +209,10 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
 
 
 def write_crossing(rows: list[dict], out_prefix: Path, checkpoint: str) -> tuple[Path, Path]:
+    from sparsewalk.eval.locomotion import report_paths
+
     out_prefix.parent.mkdir(parents=True, exist_ok=True)
-    jp, mp = out_prefix.with_suffix(".json"), out_prefix.with_suffix(".md")
+    jp, mp = report_paths(out_prefix)
     jp.write_text(json.dumps({"checkpoint": checkpoint, "results": rows}, indent=2) + "\n")
     mp.write_text(crossing_markdown(rows, checkpoint))
     return jp, mp

@@ -127,9 +127,18 @@ def evaluate_locomotion(act, cfg: Config, *, episodes: int = 256, seed: int = 1,
     )
 
 
+def report_paths(out_prefix: Path) -> tuple[Path, Path]:
+    """``PREFIX.json`` and ``PREFIX.md`` of an eval's ``--out PREFIX``. A prefix that ends in .json or .md stands
+    for both files; any other dot is part of the name (``sweep_gt0.3`` -> ``sweep_gt0.3.json``, not
+    ``sweep_gt0.json``)."""
+    out_prefix = Path(out_prefix)
+    name = out_prefix.stem if out_prefix.suffix in (".json", ".md") else out_prefix.name
+    return out_prefix.with_name(name + ".json"), out_prefix.with_name(name + ".md")
+
+
 def write_report(report: LocomotionReport, out_prefix: Path) -> tuple[Path, Path]:
     out_prefix.parent.mkdir(parents=True, exist_ok=True)
-    jp, mp = out_prefix.with_suffix(".json"), out_prefix.with_suffix(".md")
+    jp, mp = report_paths(out_prefix)
     jp.write_text(json.dumps(dataclasses.asdict(report), indent=2) + "\n")
     mp.write_text(report.markdown())
     return jp, mp
