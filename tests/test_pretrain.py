@@ -311,3 +311,56 @@ def test_keep_epochs_writes_every_epochs_policy_for_averaging(small, capsys):
     assert any(not torch.equal(e1["policy"][k], v) for k, v in e2["policy"].items())  # the second epoch trained
     assert main(args[:-3] + ["--out", str(d / "once.pt")]) == 0  # without the flag: OUT alone
     assert not list(d.glob("once.epoch*.pt"))
+
+
+def test_edge_cells_mark_both_sides_of_every_drop_and_a_thin_slit_whole():
+    from sparsewalk.algo.paper_ppo import edge_cells
+
+    hb = torch.zeros(1, 33, 17)
+    assert not edge_cells(hb).any()  # flat: no edges
+    hb[0, 10:12] = -0.5  # a slit two cells wide across the map
+    e = edge_cells(hb)[0]
+    assert e[9:13].all() and not e[:8].any() and not e[14:].any()  # the slit and the cell on each side of it
+    hb2 = torch.zeros(1, 33, 17)
+    hb2[0, 10:12] = -0.05  # a 5 cm step is no drop
+    assert not edge_cells(hb2).any()
+
+
+def test_edge_weighted_map_loss_weighs_edge_cells_and_keeps_the_papers_loss_without_edges():
+    from sparsewalk.algo.paper_ppo import map_losses
+
+    torch.manual_seed(0)
+    flat = torch.zeros(2, 33, 17)
+    rough, refined = torch.randn(2, 33, 17), torch.randn(2, 33, 17)
+    plain = map_losses(rough, refined, flat, True)
+    for k, v in map_losses(rough, refined, flat, True, edge_weight=4.0).items():  # no edges: the paper's loss
+        torch.testing.assert_close(v, plain[k])
+    hb = torch.zeros(1, 33, 17)
+    hb[0, 10:12] = -0.5
+    miss = hb.clone()
+    miss[0, 10:12] = 0.0  # the slit filled in: every error sits on edge cells
+    L0 = map_losses(miss, miss, hb, True)
+    L4 = map_losses(miss, miss, hb, True, edge_weight=4.0)
+    n_edge, n = 4 * 17, 33 * 17
+    torch.testing.assert_close(L0["refined_l1"], torch.tensor(0.5 * 2 * 17 / n))
+    torch.testing.assert_close(L4["refined_l1"], torch.tensor(5 * 0.5 * 2 * 17 / (n + 4 * n_edge)))
+    assert L4["refined_l1"] > 2 * L0["refined_l1"] and L4["rough_mse"] > 2 * L0["rough_mse"]
+
+
+def test_pretrain_recon_edge_weight_is_written_into_the_students_config_and_refuses_negatives(small, capsys):
+    from sparsewalk.cli import main
+
+    d = small["dir"]
+    torch.save(small["rec"].state_dict(), d / "e.pt")
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--recording", str(d / "e.pt"), "--epochs", "1",
+            "--batch-envs", "4", "--out", str(d / "edge.pt")]
+    assert main(args + ["--recon-edge-weight", "3"]) == 0
+    out = torch.load(d / "edge.pt", weights_only=False)
+    assert out["config"]["model"]["recon_edge_weight"] == 3.0
+    assert json.loads((d / "edge.json").read_text())["recon_edge_weight"] == 3.0
+    assert main(args[:-1] + [str(d / "plain.pt")]) == 0  # not given: the paper's unweighted loss
+    assert torch.load(d / "plain.pt", weights_only=False)["config"]["model"]["recon_edge_weight"] == 0.0
+    assert main(args + ["--recon-edge-weight", "-2"]) == 2
+    assert "--recon-edge-weight >= 0 or -1" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="recon_edge_weight"):
+        dataclasses.replace(small["cfg"].model, recon_edge_weight=-1.0)

@@ -218,6 +218,9 @@ class PretrainCommand:
     keep_epochs: bool = False
     """Also keep the policy after every epoch, as OUT with suffix .epochN.pt (OUT is overwritten each epoch), for
     `sparsewalk average` over a round's epochs."""
+    recon_edge_weight: float = -1.0
+    """T-RCr's loss weight on the map's edge cells, 1 + w (``model.recon_edge_weight``, written into OUT's
+    config); -1: the student's own setting (0, the paper's unweighted loss, unless it was trained with one)."""
     gt_share: float = 0.3
     """--stage student: share of the env time lines whose estimator sees the ground-truth H^b (AdaSmpl's switch)."""
     epochs: int = 10
@@ -838,11 +841,12 @@ def _pretrain(argv: list[str]) -> int:
         raise ConfigError(f"invalid value --epochs={cmd.epochs}: allowed an integer >= 1, or 0 (record only) with "
                           "--recording FILE to keep the recording")
     if (cmd.noise < 0 or cmd.lr <= 0 or cmd.threads < 0 or not 0 < cmd.lr_decay <= 1 or not 0 <= cmd.gt_share <= 1
-            or not 0 <= cmd.driver_share <= 1):
+            or not 0 <= cmd.driver_share <= 1 or not (cmd.recon_edge_weight == -1 or cmd.recon_edge_weight >= 0)):
         raise ConfigError(f"invalid pretrain option (--noise {cmd.noise}, --lr {cmd.lr}, --lr-decay {cmd.lr_decay}, "
-                          f"--gt-share {cmd.gt_share}, --driver-share {cmd.driver_share}, --threads {cmd.threads}): "
-                          "allowed --noise >= 0, --lr > 0, 0 < --lr-decay <= 1, 0 <= --gt-share <= 1, "
-                          "0 <= --driver-share <= 1, --threads >= 0")
+                          f"--gt-share {cmd.gt_share}, --driver-share {cmd.driver_share}, --threads {cmd.threads}, "
+                          f"--recon-edge-weight {cmd.recon_edge_weight}): allowed --noise >= 0, --lr > 0, "
+                          "0 < --lr-decay <= 1, 0 <= --gt-share <= 1, 0 <= --driver-share <= 1, --threads >= 0, "
+                          "--recon-edge-weight >= 0 or -1")
     if cmd.threads:
         torch.set_num_threads(cmd.threads)
         # numba's pool (the depth renderer, the heightmaps) too: its idle workers spin on a shared core
@@ -853,6 +857,7 @@ def _pretrain(argv: list[str]) -> int:
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share, threads=cmd.threads,
                         relabel=cmd.relabel, keep_epochs=cmd.keep_epochs,
+                        recon_edge_weight=None if cmd.recon_edge_weight == -1 else cmd.recon_edge_weight,
                         extra_recordings=tuple(str(Path(p).expanduser()) for p in cmd.extra_recordings.split(",")
                                                if p))
     if not cmd.epochs:

@@ -42,12 +42,34 @@ def teacher_input(history: torch.Tensor, critic_obs: torch.Tensor) -> torch.Tens
     return torch.cat([history, critic_obs[..., HB_SLICE.start:]], -1)
 
 
+EDGE_DROP_M = 0.1
+"""A cell of H^b is an edge cell when its 3 x 3 neighbourhood spans more than this height [m]: both sides of a
+drop, so a 10 cm slit (two cells at 5 cm) is all edge."""
+
+
+def edge_cells(hb: torch.Tensor) -> torch.Tensor:
+    """(.., rows, cols) bool: the cells of the maps ``hb`` whose 3 x 3 neighbourhood spans more than
+    :data:`EDGE_DROP_M` (the map's border cells look only at the neighbours the map has)."""
+    x = hb.reshape(-1, 1, *hb.shape[-2:])
+    hi = torch.nn.functional.max_pool2d(x, 3, stride=1, padding=1)
+    lo = -torch.nn.functional.max_pool2d(-x, 3, stride=1, padding=1)
+    return ((hi - lo) > EDGE_DROP_M).reshape(hb.shape)
+
+
 def map_losses(rough: torch.Tensor, refined: torch.Tensor, hb: torch.Tensor,
-               use_refine: bool) -> dict[str, torch.Tensor]:
-    """T-RCr's supervision: MSE(H^rough, H^b), and L1(H^refined, H^b) when it has a refine decoder."""
-    L = {"rough_mse": (rough - hb).square().mean()}
+               use_refine: bool, edge_weight: float = 0.0) -> dict[str, torch.Tensor]:
+    """T-RCr's supervision: MSE(H^rough, H^b), and L1(H^refined, H^b) when it has a refine decoder.
+
+    ``edge_weight`` w > 0 weighs the edge cells (:func:`edge_cells` of H^b) 1 + w times the others, each loss a
+    weighted mean (so a map with no edges has the paper's loss). 0: the paper's unweighted means."""
+    if edge_weight > 0:
+        w = 1.0 + edge_weight * edge_cells(hb).to(hb.dtype)
+        mean = lambda e: (w * e).sum() / w.sum()  # noqa: E731
+    else:
+        mean = torch.mean
+    L = {"rough_mse": mean((rough - hb).square())}
     if use_refine:
-        L["refined_l1"] = (refined - hb).abs().mean()
+        L["refined_l1"] = mean((refined - hb).abs())
     return L
 
 
@@ -185,7 +207,8 @@ class PaperPPO(PPO):
                                        st.dones[:, envs], self._depth_features(st, envs))
         rough, refined = out["rough"], out["refined"]
         hb = targets_from_critic(st.critic_obs[:, envs])["hb"]
-        L = {f"trcr_{k}": v for k, v in map_losses(rough, refined, hb, pol.trcr.use_refine).items()}
+        L = {f"trcr_{k}": v for k, v in map_losses(rough, refined, hb, pol.trcr.use_refine,
+                                                      self.model.recon_edge_weight).items()}
         L["total"] = sum(L.values())
         return L
 
@@ -203,7 +226,7 @@ class PaperPPO(PPO):
         tg = targets_from_critic(sel(st.critic_obs))
         L = {}
         if out["rough"] is not None:
-            L |= map_losses(out["rough"], out["refined"], tg["hb"], pol.trcr.use_refine)
+            L |= map_losses(out["rough"], out["refined"], tg["hb"], pol.trcr.use_refine, self.model.recon_edge_weight)
         L["v_mse"] = (out["v"] - tg["v"]).square().mean()
         L["hb_mse"] = (out["hb"] - tg["hb"]).square().mean()
         L["hf_mse"] = (out["hf"] - sel(st.foot_target)).square().mean()

@@ -714,9 +714,15 @@ class ModelConfig:
     over the rollout (z^prop computed without gradient) and takes a step on the rough MSE + refined L1. 0 (the
     paper) adds none. T-RCr replays cost about a third of a whole-model replay on CPU (docs/model.md)."""
 
+    recon_edge_weight: float = 0.0
+    """Extra weight of T-RCr's losses on the edge cells of H^b (a cell whose 3 x 3 neighbourhood spans more than
+    0.1 m, both sides of every drop): they count 1 + w times, each loss a weighted mean. 0 (the paper) weighs every
+    cell alike. Our addition, a training aid for the thin pits (the 10 cm slits of balance beams and gaps at level
+    0) that an unweighted map fills in: they are a few cells of 561 (docs/model.md)."""
+
     def __post_init__(self) -> None:
         _positive(self, "adasmpl_window", "latent_dim", "unet_channels")
-        _non_negative(self, "kl_weight", "joint_minibatches", "trcr_epochs")
+        _non_negative(self, "kl_weight", "joint_minibatches", "trcr_epochs", "recon_edge_weight")
         _check(isinstance(self.adasmpl_max_p, (int, float)) and 0.0 <= self.adasmpl_max_p <= 1.0,
                "ModelConfig.adasmpl_max_p", self.adasmpl_max_p, "a probability in [0, 1] (1: the paper's p_smpl)")
         for name, allowed in (("joint_minibatches", "an integer >= 0 (0: every minibatch)"),

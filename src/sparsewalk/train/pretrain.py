@@ -298,9 +298,11 @@ def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *,
 
 def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_envs: int = 32, chunk: int = 24,
                            lr: float = 1e-3, lr_decay: float = 0.1, val_share: float = 0.1, seed: int = 0,
-                           max_grad_norm: float = 1.0, progress: bool = True, on_epoch=None) -> list[dict]:
+                           max_grad_norm: float = 1.0, progress: bool = True, on_epoch=None,
+                           edge_weight: float = 0.0) -> list[dict]:
     """Train ``policy.trcr`` (a :class:`~sparsewalk.models.paper.PaperPolicy` with a reconstructor) on ``rec`` for
-    ``epochs`` passes (:func:`_fit`) on MSE(H^rough, H^b) + L1(H^refined, H^b). A share ``val_share`` of the envs
+    ``epochs`` passes (:func:`_fit`) on MSE(H^rough, H^b) + L1(H^refined, H^b) (edge cells weighted 1 +
+    ``edge_weight``, :func:`~sparsewalk.algo.paper_ppo.map_losses`). A share ``val_share`` of the envs
     of every cell is held out. Returns one row per epoch: train losses, and the held-out MAE of H^refined [m],
     overall and per (type, level). ``on_epoch(rows)`` is called after every epoch (to save)."""
     from sparsewalk.algo.paper_ppo import map_losses
@@ -311,7 +313,7 @@ def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_en
 
     def chunk_losses(envs, t0, t1, state, gen):
         rough, refined, hp, h = _replay(policy, rec, envs, t0, t1, state["prop"], state["trcr"])
-        L = map_losses(rough, refined, rec.hb[t0:t1, envs].float(), trcr.use_refine)
+        L = map_losses(rough, refined, rec.hb[t0:t1, envs].float(), trcr.use_refine, edge_weight)
         return L | {"loss": sum(L.values())}, {"prop": hp, "trcr": h}
 
     trcr.train()
@@ -462,14 +464,16 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
                  extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
-                 keep_epochs: bool = False, progress: bool = True) -> dict:
+                 keep_epochs: bool = False, recon_edge_weight: float | None = None, progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
     but the critic ('student'), written to ``out`` as a slim policy that ``--train.init-from`` takes, after every
     epoch. Also writes ``out`` with suffix .json: the settings and one row per epoch. ``epochs`` 0 records only
     (into ``recording``, which must be new) and trains nothing. ``keep_epochs`` also writes every epoch's policy
-    beside ``out`` (suffix .epochN.pt), for weight averaging over a round. ``threads`` > 0 also sets the
+    beside ``out`` (suffix .epochN.pt), for weight averaging over a round. ``recon_edge_weight`` (None: the
+    student's own ``model.recon_edge_weight``) weighs T-RCr's losses on the map's edge cells and is written into
+    ``out``'s config. ``threads`` > 0 also sets the
     recording's physics threads (``sim.nthread``; 0: every core)."""
     from pathlib import Path
 
@@ -501,6 +505,12 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     if cfg.model.kind != "paper" or cfg.model.map_source != "reconstruction":
         raise ConfigError(f"preset {cfg.preset!r} has no terrain reconstructor: allowed the depth student's presets "
                           "(model.kind 'paper' with model.map_source 'reconstruction', e.g. proposed_campaign)")
+    if recon_edge_weight is not None:
+        if recon_edge_weight < 0:
+            raise ConfigError(f"invalid value recon_edge_weight={recon_edge_weight}: allowed >= 0")
+        cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, recon_edge_weight=recon_edge_weight))
+        if payload is not None:
+            payload["config"] = cfg.to_dict()
     if policy is None:
         policy = PaperPolicy.from_config(cfg)
         copy_from_teacher(policy, load_policy(teacher)[0])
@@ -550,7 +560,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
-            "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}), "rows": []}
+            "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}),
+            "recon_edge_weight": cfg.model.recon_edge_weight, "rows": []}
 
     def save(rows: list[dict]) -> None:  # after every epoch: an interrupted run keeps its last whole epoch
         info["rows"] = rows
@@ -566,5 +577,5 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     if stage == "student":
         pretrain_student(policy, rec, cfg, gt_share=gt_share, **common)
     else:
-        pretrain_reconstructor(policy, rec, **common)
+        pretrain_reconstructor(policy, rec, edge_weight=cfg.model.recon_edge_weight, **common)
     return info
