@@ -176,3 +176,35 @@ def test_the_campaign_preset_is_the_winning_recipe():
     assert preset.env.curriculum.adaptive_types == CAMPAIGN_ADAPTIVE_TYPES
     # the paper's hmap_gt keeps the paper's settings
     assert get_preset("hmap_gt").env.curriculum.adaptive_types == 0.0 and get_preset("hmap_gt").ppo.epochs == 5
+
+
+def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tmp_path, capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "compare_sweeps.py"
+    spec = importlib.util.spec_from_file_location("compare_sweeps", path)
+    cs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cs)
+    types = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps")
+
+    def sweep(name, seed, low):
+        rows = [{"terrain": t, "level": lv, "seed": seed, "robots": 20, "tiles": 2, "mae_cm": 5.0 + lv,
+                 "success_rate": low if (t, lv) == ("balance_beams", 0) else 1.0 if lv < 9 else 0.5}
+                for t in types for lv in range(10)]
+        (tmp_path / name).write_text(json.dumps({"results": rows}))
+        return str(tmp_path / name)
+
+    a, b = sweep("a.json", 1, 0.25), sweep("b.json", 1, 0.75)
+    assert cs.main([f"old={a}", f"new={b}", "--cells", "balance_beams:0"]) == 0
+    out = capsys.readouterr().out
+    assert "note:" not in out  # the same tiles
+    mean_a = (45 - 1 + 0.25 + 5 * 0.5) / 50
+    assert f"| old | {mean_a:.3f} | 0.25 (beams L0) | 0.50 / 0.50 / 0.50 / 0.50 / 0.50 | 10.00 | 14.00 | 0.25 |" in out
+    assert "| new |" in out and "0.75 (beams L0)" in out
+    assert cs.main([f"old={a}", f"other={sweep('c.json', 2, 0.5)}"]) == 0
+    assert "different tiles" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="TYPE:LEVEL"):
+        cs.main([f"old={a}", "--cells", "beams:0"])
+    with pytest.raises(SystemExit, match="not a sweep report"):
+        cs.main([f"x={tmp_path / 'missing.json'}"])
