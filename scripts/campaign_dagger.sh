@@ -15,8 +15,12 @@
 #   KEEP    how many recordings to train on, the new one included (default 3; each holds about 1.7 GB in memory,
 #           mapped from its file since session 22: 4.2 GB before)
 #   THREADS torch, numba and physics threads (default 1: the teacher run has the other core)
+#   The edge weight of T-RCr's loss (`--model.recon-edge-weight`, docs/model.md "Session 24") is the student's own:
+#   the session-24 student was trained with 3 and passes it on; RECON_EDGE_WEIGHT=W overrides it.
 # After a round, average it with the student it started from, 2:1 (sparsewalk average --checkpoints OLD OLD NEW):
-# in session 23 every round alone was worse online than its start, the 1:1 mean better, the 2:1 mean best.
+# in session 23 every round alone was worse online than its start, the 1:1 mean better, the 2:1 mean best. In
+# session 24 three such rounds in a row (each recorded by the last mean) ended worse than they began (0.770 against
+# 0.825): sweep every mean before the next round starts from it.
 # Writes ~/campaign/pretrain/rec_s$SEED.pt and student_r$SEED.pt (+ .json, after every epoch). Run it in the
 # background: SEED=31 nohup scripts/campaign_dagger.sh > ~/campaign/dagger_s31.log 2>&1 &
 set -euo pipefail
@@ -53,4 +57,5 @@ PY
 echo "round: teacher $TEACHER, student $STUDENT driving $SHARE, new recording $REC, also training on: ${EXTRA:-none}"
 exec sparsewalk pretrain --teacher "$TEACHER" --student "$STUDENT" --driver "$STUDENT" \
   --driver-share "$SHARE" --recording "$REC" ${EXTRA:+--extra-recordings "$EXTRA"} --out "$DIR/student_r$SEED.pt" \
-  --envs 500 --steps 400 --tiles 8 --seed "$SEED" --stage student --relabel --epochs "$EPOCHS" --lr 3e-4 --threads "$THREADS"
+  --envs 500 --steps 400 --tiles 8 --seed "$SEED" --stage student --relabel --epochs "$EPOCHS" --lr 3e-4 --threads "$THREADS" \
+  ${RECON_EDGE_WEIGHT:+--recon-edge-weight "$RECON_EDGE_WEIGHT"}

@@ -3,13 +3,13 @@
 # Each run is assembled in WORK from its run dir (config.json, metrics.jsonl: the training curves) and the policy
 # and sweep committed under checkpoints/campaign/ (policy.pt, sweep.json as crossing_report.json), so the report
 # shows exactly the published policies. Extra arguments go to `sparsewalk report` (e.g. --no-views).
-#   TEACHER_RUN=~/campaign/teacher22 STUDENT_RUN=~/campaign/student_s23 scripts/campaign_report.sh
+#   TEACHER_RUN=~/campaign/teacher24 STUDENT_RUN=~/campaign/student_s24 scripts/campaign_report.sh
 # A run dir that is gone (the student's online run, since session 22) can be stood in for by a folder with the
 # committed config.json and a one-line metrics.jsonl of the policy's iteration and env steps (no curves then).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-TEACHER_RUN=${TEACHER_RUN:-$HOME/campaign/teacher22}
-STUDENT_RUN=${STUDENT_RUN:-$HOME/campaign/student_s23}
+TEACHER_RUN=${TEACHER_RUN:-$HOME/campaign/teacher24}
+STUDENT_RUN=${STUDENT_RUN:-$HOME/campaign/student_s24}
 WORK=${WORK:-$HOME/campaign/report_runs}
 runs=()
 for kind in teacher student; do
