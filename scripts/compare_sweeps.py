@@ -11,7 +11,8 @@ reconstruction MAE at levels 5 and 9 averaged over the types (when the policy re
 import argparse
 import json
 
-ORDER = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps")
+from sparsewalk.config import SWEEP_TYPES as ORDER
+from sparsewalk.eval.matrix import sweep_summary
 SHORT = {"stepping_stones_low": "low", "stepping_stones_high": "high", "balance_beams": "beams",
          "stepping_beams": "sbeams", "gaps": "gaps"}
 
@@ -32,7 +33,8 @@ def summary(rows: list[dict], cells: list[tuple[str, int]]) -> list[str]:
     mean = sum(r["success_rate"] for r in rows) / len(rows)
     low = min((r for r in rows if r["level"] <= 5), key=lambda r: r["success_rate"])
     out = [f"{mean:.3f}", f"{low['success_rate']:.2f} ({SHORT.get(low['terrain'], low['terrain'])} L{low['level']})"]
-    out.append(" / ".join(f"{by[(t, 9)]['success_rate']:.2f}" if (t, 9) in by else "-" for t in ORDER))
+    at_9 = sweep_summary(rows)
+    out.append(" / ".join(f"{at_9[t]['at_9']:.2f}" if "at_9" in at_9.get(t, {}) else "-" for t in ORDER))
     for lv in (5, 9):
         m = [r["mae_cm"] for r in rows if r["level"] == lv and "mae_cm" in r]
         out.append(f"{sum(m) / len(m):.2f}" if m else "-")

@@ -13,9 +13,8 @@ bar, within 1.5x of the paper's Table 2 at level 9, is per type and left to its 
 import json
 import sys
 
+from sparsewalk.config import SWEEP_TYPES as ORDER
 from sparsewalk.eval.matrix import pit_split, sweep_summary
-
-ORDER = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps")
 
 
 def main() -> None:

@@ -108,7 +108,7 @@ def test_sweep_summary_and_pit_split():
 
 def test_report_paths_keep_dots_inside_the_prefix_and_the_matrix_sits_beside_them(tmp_path):
     from sparsewalk.eval.crossing import write_crossing
-    from sparsewalk.eval.locomotion import report_paths
+    from sparsewalk.eval.matrix import report_paths
 
     assert report_paths(tmp_path / "s1_gt0.3") == (tmp_path / "s1_gt0.3.json", tmp_path / "s1_gt0.3.md")
     assert report_paths(tmp_path / "sweep.json") == (tmp_path / "sweep.json", tmp_path / "sweep.md")

@@ -25,6 +25,7 @@ from tqdm import tqdm
 from sparsewalk.algo.paper_ppo import targets_from_critic
 from sparsewalk.config import Config, TerrainConfig
 from sparsewalk.env import LocomotionEnv
+from sparsewalk.eval.matrix import report_paths
 
 
 SUCCESS_DISTANCE = 6.0
@@ -209,8 +210,6 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
 
 
 def write_crossing(rows: list[dict], out_prefix: Path, checkpoint: str) -> tuple[Path, Path]:
-    from sparsewalk.eval.locomotion import report_paths
-
     out_prefix.parent.mkdir(parents=True, exist_ok=True)
     jp, mp = report_paths(out_prefix)
     jp.write_text(json.dumps({"checkpoint": checkpoint, "results": rows}, indent=2) + "\n")

@@ -17,6 +17,7 @@ from tqdm import tqdm
 
 from sparsewalk.config import Config, ConfigError
 from sparsewalk.env import LocomotionEnv
+from sparsewalk.eval.matrix import report_paths
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -125,15 +126,6 @@ def evaluate_locomotion(act, cfg: Config, *, episodes: int = 256, seed: int = 1,
         fall_rate=float(fell.float().mean()), forward_samples=vx_count, turning_samples=yaw_count, settle_s=settle_s,
         randomize=randomize, noise=noise, seed=seed, checkpoint=checkpoint, iteration=iteration, env_steps=env_steps,
     )
-
-
-def report_paths(out_prefix: Path) -> tuple[Path, Path]:
-    """``PREFIX.json`` and ``PREFIX.md`` of an eval's ``--out PREFIX``. A prefix that ends in .json or .md stands
-    for both files; any other dot is part of the name (``sweep_gt0.3`` -> ``sweep_gt0.3.json``, not
-    ``sweep_gt0.json``)."""
-    out_prefix = Path(out_prefix)
-    name = out_prefix.stem if out_prefix.suffix in (".json", ".md") else out_prefix.name
-    return out_prefix.with_name(name + ".json"), out_prefix.with_name(name + ".md")
 
 
 def write_report(report: LocomotionReport, out_prefix: Path) -> tuple[Path, Path]:

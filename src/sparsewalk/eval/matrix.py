@@ -92,11 +92,19 @@ def plot_matrix(rows: list[dict], out: Path, title: str) -> Path:
     return out
 
 
+def report_paths(out_prefix: Path) -> tuple[Path, Path]:
+    """``PREFIX.json`` and ``PREFIX.md`` of an eval's ``--out PREFIX``. A prefix that ends in .json or .md stands
+    for both files; any other dot is part of the name (``sweep_gt0.3`` -> ``sweep_gt0.3.json``, not
+    ``sweep_gt0.json``)."""
+    out_prefix = Path(out_prefix)
+    name = out_prefix.stem if out_prefix.suffix in (".json", ".md") else out_prefix.name
+    return out_prefix.with_name(name + ".json"), out_prefix.with_name(name + ".md")
+
+
 def matrix_path(report: Path) -> Path:
     """``<prefix>_matrix.png`` beside a crossing report ``<prefix>.json`` (or beside the prefix itself)."""
-    report = Path(report)
-    stem = report.stem if report.suffix in (".json", ".md") else report.name
-    return report.with_name(stem + "_matrix.png")
+    jp, _ = report_paths(report)
+    return jp.with_name(jp.stem + "_matrix.png")
 
 
 def plot_matrix_from_json(json_path: str | Path, out: str | Path | None = None) -> Path:

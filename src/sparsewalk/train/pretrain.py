@@ -505,9 +505,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     if cfg.model.kind != "paper" or cfg.model.map_source != "reconstruction":
         raise ConfigError(f"preset {cfg.preset!r} has no terrain reconstructor: allowed the depth student's presets "
                           "(model.kind 'paper' with model.map_source 'reconstruction', e.g. proposed_campaign)")
-    if recon_edge_weight is not None:
-        if recon_edge_weight < 0:
-            raise ConfigError(f"invalid value recon_edge_weight={recon_edge_weight}: allowed >= 0")
+    if recon_edge_weight is not None:  # ModelConfig refuses a negative weight
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, recon_edge_weight=recon_edge_weight))
         if payload is not None:
             payload["config"] = cfg.to_dict()
