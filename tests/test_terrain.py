@@ -132,6 +132,25 @@ def test_height_variation_can_grow_over_the_levels():
     assert TerrainConfig(height_variation=0.05).height_variation == (0.05, 0.05) == CFG.height_variation
 
 
+def test_beam_level_power_keeps_the_ends_and_spaces_the_levels_finer_at_the_hard_end():
+    """A power p < 1 maps level L to Appendix B's difficulty (L / 9) ** p: levels 0 and 9 are Appendix B's own
+    tiles, level 4 with p = 0.5 is Appendix B's difficulty 2 / 3 (level 6); other types are untouched."""
+    ladder = TerrainConfig(beam_level_power=0.5)
+
+    def params(cfg, level, type_="balance_beams"):
+        return generate(type_, level, cfg, np.random.default_rng(3)).params
+
+    for lv in (0, 9):
+        assert params(ladder, lv) == params(CFG, lv)
+    p4 = params(ladder, 4)
+    assert p4["stone_width"] == pytest.approx(lerp(CFG.beam_width, 2 / 3))
+    assert p4["row_offset"] == pytest.approx(lerp(CFG.beam_row_offset, 2 / 3))
+    assert p4["pitch"] == pytest.approx(CFG.beam_stone_length + lerp(CFG.beam_stone_gap, 2 / 3))
+    assert params(ladder, 4, "stepping_beams") == params(CFG, 4, "stepping_beams")
+    with pytest.raises(ConfigError, match="beam_level_power"):
+        TerrainConfig(beam_level_power=0.0)
+
+
 def _step_grid():
     """A 1 m x 1 m grid at 1 cm: height 0.2 for x >= 0.5 m, 0 before."""
     h = np.zeros((100, 100), dtype=np.float32)

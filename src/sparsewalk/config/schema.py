@@ -238,6 +238,11 @@ class TerrainConfig:
     """Balance beams: stone width across the track [m]; the hardest level is a 0.175 m beam."""
     beam_row_offset: tuple[float, float] = (0.5, 0.0)
     """Balance beams: distance between the two staggered rows' centre lines [m]; 0 is a single row."""
+    beam_level_power: float = 1.0
+    """Balance beams: the difficulty of level L is (L / 9) ** p instead of L / 9 (the same tiles at levels 0 and
+    9). p < 1 spaces the levels finer at the hard end and coarser at the easy end, and keeps Appendix B's level-0
+    tiles in the ladder: with 0.5 the levels are Appendix B's 0, 3.0, 4.2, 5.2, 6.0, 6.7, 7.3, 7.9, 8.5 and 9 (a
+    training-only ladder since session 25, docs/terrain.md). 1 is Appendix B's."""
     beam_stone_length: float = 0.4
     """Balance beams: stone length along x [m]."""
     beam_stone_gap: tuple[float, float] = (0.1, 0.4)
@@ -264,7 +269,7 @@ class TerrainConfig:
         if isinstance(self.height_variation, (int, float)):  # configs written before it became a pair
             object.__setattr__(self, "height_variation", (float(self.height_variation),) * 2)
         _positive(self, "resolution", "tile_width", "start_length", "goal_length", "sparse_length",
-                  "beam_stone_length", "stepping_beam_stone_width", "gap_platform_length", "stepping_beam_rows")
+                  "beam_level_power", "beam_stone_length", "stepping_beam_stone_width", "gap_platform_length", "stepping_beam_rows")
         _check(self.resolution <= 0.025, "TerrainConfig.resolution", self.resolution, "0 < resolution <= 0.025 m")
         _check(self.sparse_length >= 6.0, "TerrainConfig.sparse_length", self.sparse_length, ">= 6.0 m")
         _non_negative(self, "low_randomness_scale")

@@ -97,6 +97,7 @@ def balance_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> Til
     length, so that at level 9 the two rows' stones fill one line. While the rows overlap across the track,
     stones are half a pitch long, so the two rows' stones abut. Every stone has its own top (±5 cm); once the
     rows coincide they are one continuous beam, one box with one height variation (docs/terrain.md)."""
+    d = d ** cfg.beam_level_power  # 1: Appendix B's linear ladder
     b = _Builder(cfg, rng, d)
     w, off, L0 = lerp(cfg.beam_width, d), lerp(cfg.beam_row_offset, d), cfg.beam_stone_length
     pitch = L0 + lerp(cfg.beam_stone_gap, d)
