@@ -7,8 +7,9 @@
 #           checkpoints/campaign/student/policy.pt)
 #   TEACHER the labeller (default checkpoints/hmap_gt/policy.pt, the campaign teacher at iteration 228, which
 #           rounds 1-5 and 7 used; round 6 tried the campaign's iteration 1309 and fell from 0.70 to 0.42 mean
-#           success, docs/model.md). Every recording trained on is relabelled by it (--relabel), whichever
-#           teacher recorded it.
+#           success, docs/model.md; in session 25 one epoch of the session-24 campaign teacher's labels took the
+#           published student from 0.825 to 0.728). Every recording trained on is relabelled by it (--relabel),
+#           whichever teacher recorded it.
 #   SHARE   share of the steps the student drives (default 0.9)
 #   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core); 0: record
 #           only (rounds in parallel on both cores, then one training run over them all)
@@ -20,7 +21,8 @@
 # After a round, average it with the student it started from, 2:1 (sparsewalk average --checkpoints OLD OLD NEW):
 # in session 23 every round alone was worse online than its start, the 1:1 mean better, the 2:1 mean best. In
 # session 24 three such rounds in a row (each recorded by the last mean) ended worse than they began (0.770 against
-# 0.825): sweep every mean before the next round starts from it.
+# 0.825): sweep every mean before the next round starts from it. In session 25 all three rounds from the published
+# student (0.825) came out lower (0.728-0.794): the student is near what hmap_gt's labels give (docs/model.md).
 # Writes ~/campaign/pretrain/rec_s$SEED.pt and student_r$SEED.pt (+ .json, after every epoch). Run it in the
 # background: SEED=31 nohup scripts/campaign_dagger.sh > ~/campaign/dagger_s31.log 2>&1 &
 set -euo pipefail

@@ -20,6 +20,6 @@ RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curricul
         # since session 25, a training-only balance-beams ladder over all of Appendix B's levels, finer at the hard
         # end: level L is Appendix B's difficulty (L / 9) ** 0.5, i.e. its levels 0, 3.0, 4.2, 5.2, 6.0, 6.7, 7.3,
         # 7.9, 8.5, 9 (docs/terrain.md). Session 24's ladder began at Appendix B's level ~4.5, and the teacher
-        # trained on it lost level 0 on unseen tiles (0.50 against 1.00); the eval keeps Appendix B's tiles
+        # trained on it lost level 0 on the eval's seed-3 tiles (0.50 against 1.00); the eval keeps Appendix B's tiles
         --env.terrain-cfg.beam-level-power 0.5)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"
