@@ -13,6 +13,7 @@ import json
 
 from sparsewalk.config import SWEEP_TYPES as ORDER
 from sparsewalk.eval.matrix import sweep_summary
+
 SHORT = {"stepping_stones_low": "low", "stepping_stones_high": "high", "balance_beams": "beams",
          "stepping_beams": "sbeams", "gaps": "gaps"}
 

@@ -186,7 +186,7 @@ def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tm
     spec = importlib.util.spec_from_file_location("compare_sweeps", path)
     cs = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(cs)
-    types = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps")
+    from sparsewalk.config import SWEEP_TYPES as types
 
     def sweep(name, seed, low):
         rows = [{"terrain": t, "level": lv, "seed": seed, "robots": 20, "tiles": 2, "mae_cm": 5.0 + lv,

@@ -269,7 +269,8 @@ class TerrainConfig:
         if isinstance(self.height_variation, (int, float)):  # configs written before it became a pair
             object.__setattr__(self, "height_variation", (float(self.height_variation),) * 2)
         _positive(self, "resolution", "tile_width", "start_length", "goal_length", "sparse_length",
-                  "beam_level_power", "beam_stone_length", "stepping_beam_stone_width", "gap_platform_length", "stepping_beam_rows")
+                  "beam_level_power", "beam_stone_length", "stepping_beam_stone_width", "gap_platform_length",
+                  "stepping_beam_rows")
         _check(self.resolution <= 0.025, "TerrainConfig.resolution", self.resolution, "0 < resolution <= 0.025 m")
         _check(self.sparse_length >= 6.0, "TerrainConfig.sparse_length", self.sparse_length, ">= 6.0 m")
         _non_negative(self, "low_randomness_scale")

@@ -473,8 +473,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     (into ``recording``, which must be new) and trains nothing. ``keep_epochs`` also writes every epoch's policy
     beside ``out`` (suffix .epochN.pt), for weight averaging over a round. ``recon_edge_weight`` (None: the
     student's own ``model.recon_edge_weight``) weighs T-RCr's losses on the map's edge cells and is written into
-    ``out``'s config. ``threads`` > 0 also sets the
-    recording's physics threads (``sim.nthread``; 0: every core)."""
+    ``out``'s config. ``threads`` > 0 also sets the recording's physics threads (``sim.nthread``; 0: every
+    core)."""
     from pathlib import Path
 
     from sparsewalk.config import get_preset
