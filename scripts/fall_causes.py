@@ -1,6 +1,6 @@
 """Why and where a policy falls on one crossing-eval cell: for every robot that falls in its first episode, the
 termination test that fired (roll, pitch, torso contact, base height), how far into the sparse part it got, and
-the pose at the fall (roll, pitch, base height, the feet's lateral offsets and heights). Prints a table of the
+the pose at the fall (roll, pitch, base height, the feet's lateral offsets, heights and progress). Prints a table of the
 causes and of the fall positions, and with ``--out`` writes every fall as JSON.
 
     python scripts/fall_causes.py --checkpoint checkpoints/campaign/teacher/policy.pt --terrain balance_beams --level 6
@@ -40,7 +40,7 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
     def spy(s):  # the state that ended an episode is read here, before the env resets it
         seen["causes"] = env.termination_causes(s)
         seen["pose"] = torch.cat([s.base_pos, s.rpy[:, :2], s.foot_pos[..., 1] - s.base_pos[:, None, 1],
-                                  s.foot_pos[..., 2]], -1)
+                                  s.foot_pos[..., 2], s.foot_pos[..., 0]], -1)
         return inner(s)
 
     env._terminated = spy
@@ -60,7 +60,8 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
                               "causes": [c for c, on in seen["causes"].items() if bool(on[i])],
                               "y": round(p[1], 3), "z": round(p[2], 3), "roll": round(p[3], 3),
                               "pitch": round(p[4], 3), "feet_dy": [round(v, 3) for v in p[5:9]],
-                              "feet_z": [round(v, 3) for v in p[9:13]]})
+                              "feet_z": [round(v, 3) for v in p[9:13]],
+                              "feet_progress_m": [round(v - float(start[i]), 3) for v in p[13:17]]})
             crossed = live & ~ended & (env.state.base_pos[:, 0] >= start + SUCCESS_DISTANCE)
             live &= ~(ended | crossed)
             obs = res.obs
@@ -94,10 +95,10 @@ def main() -> None:
     if falls:
         prog = sorted(f["progress_m"] for f in falls)
         print(f"  progress at the fall [m]: min {prog[0]:.2f}  median {prog[len(prog) // 2]:.2f}  max {prog[-1]:.2f}")
-        print("  robot step progress  y      z     roll   pitch  feet_dy (FL FR RL RR)      feet_z")
+        print("  robot step progress  y      z     roll   pitch  feet_dy (FL FR RL RR)      feet_z      feet progress")
         for f in falls[:30]:
             print(f"  {f['robot']:5d} {f['step']:4d} {f['progress_m']:6.2f} {f['y']:6.3f} {f['z']:5.2f} "
-                  f"{f['roll']:6.2f} {f['pitch']:6.2f}  {f['feet_dy']}  {f['feet_z']}")
+                  f"{f['roll']:6.2f} {f['pitch']:6.2f}  {f['feet_dy']}  {f['feet_z']}  {f['feet_progress_m']}")
     if a.out:
         with open(a.out, "w") as fh:
             json.dump(falls, fh, indent=1)
