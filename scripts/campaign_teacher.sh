@@ -9,17 +9,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher25}  # teacher18 (sessions 18-21) and teacher22 (22-23) were lost with
-# their hosts; teacher24 (session 24) trained on the previous beams ladder
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher26b}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
+# were lost with their hosts; teacher24 (session 24) trained on an older beams ladder, teacher26 (session 26) on this
+# recipe with beam-level-power 0.5
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
-RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35
-        --env.curriculum.revisit-focus 0.75 --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16
+RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.4
+        --env.curriculum.revisit-focus 0.5 --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16
         --env.curriculum.class-weights 0.7 0.15 0.15 --env.curriculum.arrival-level peers
         --env.curriculum.spawn-y-jitter 0.2 --train.save-interval 25
-        # since session 25, a training-only balance-beams ladder over all of Appendix B's levels, finer at the hard
-        # end: level L is Appendix B's difficulty (L / 9) ** 0.5, i.e. its levels 0, 3.0, 4.2, 5.2, 6.0, 6.7, 7.3,
-        # 7.9, 8.5, 9 (docs/terrain.md). Session 24's ladder began at Appendix B's level ~4.5, and the teacher
-        # trained on it lost level 0 on the eval's seed-3 tiles (0.50 against 1.00); the eval keeps Appendix B's tiles
-        --env.terrain-cfg.beam-level-power 0.5)
+        # a training-only balance-beams ladder over all of Appendix B's levels: level L is Appendix B's difficulty
+        # (L / 9) ** 0.7, i.e. its levels 0, 1.9, 3.1, 4.2, 5.1, 6.0, 6.8, 7.5, 8.3, 9 (docs/terrain.md); the eval
+        # keeps Appendix B's tiles. Session 24's ladder began at Appendix B's level ~4.5 and lost level 0; session
+        # 25's power 0.5 (levels 0, 3.0, 4.2, ...) did not bring it back. Since session 26: power 0.7, and revisits
+        # 0.4 (0.35) with half of their levels drawn uniformly (revisit-focus 0.5, was 0.75). Side by side from the
+        # session-25 policy, 4.3 M env steps each, power 0.5 with the same revisits lost more of level 0 on the
+        # shallow pits (17 of 20 robots fell, 15 before) while power 0.7 lost fewer (8 of 20; docs/terrain.md)
+        --env.terrain-cfg.beam-level-power 0.7)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"
