@@ -23,7 +23,7 @@ RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curricul
         # keeps Appendix B's tiles. Session 24's ladder began at Appendix B's level ~4.5 and lost level 0; session
         # 25's power 0.5 (levels 0, 3.0, 4.2, ...) did not bring it back. Since session 26: power 0.7, and revisits
         # 0.4 (0.35) with half of their levels drawn uniformly (revisit-focus 0.5, was 0.75). Side by side from the
-        # session-25 policy, 4.3 M env steps each, power 0.5 with the same revisits lost more of level 0 on the
-        # shallow pits (17 of 20 robots fell, 15 before) while power 0.7 lost fewer (8 of 20; docs/terrain.md)
+        # session-25 policy, 4.3 M env steps each, power 0.7 held the easy beams of the unseen tiles a little better
+        # than power 0.5, but neither fixed level 0 on shallow pits (docs/terrain.md)
         --env.terrain-cfg.beam-level-power 0.7)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"
