@@ -18,6 +18,9 @@ RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curricul
         --env.curriculum.revisit-focus 0.5 --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16
         --env.curriculum.class-weights 0.7 0.15 0.15 --env.curriculum.arrival-level peers
         --env.curriculum.spawn-y-jitter 0.2 --train.save-interval 25
+        # every 25th iteration's slim policy kept in RUN_DIR/policies/ (since session 27): a mean of several snapshots
+        # (sparsewalk average) crossed balance beams level 7 far more often than one (checkpoints/README.md)
+        --train.keep-policies 25
         # a training-only balance-beams ladder over all of Appendix B's levels: level L is Appendix B's difficulty
         # (L / 9) ** 0.7, i.e. its levels 0, 1.9, 3.1, 4.2, 5.1, 6.0, 6.8, 7.5, 8.3, 9 (docs/terrain.md); the eval
         # keeps Appendix B's tiles. Session 24's ladder began at Appendix B's level ~4.5 and lost level 0; session

@@ -114,9 +114,10 @@ def test_resume_with_named_setting_changes(tiny_run, tmp_path, capsys):
     # the new checkpoint holds the new settings: a later resume with them needs no flag
     code, out, _ = run([*base, *change, "--train.max-iterations", str(n + 2)], capsys)
     assert code == 0 and f"iterations={n + 2}" in out
-    # the thread counts may always change (two runs sharing a host): no flag, nothing logged as a change
+    # the thread counts (two runs sharing a host) and the kept policy copies may always change: no flag, nothing
+    # logged as a change
     code, out, _ = run([*base, *change, "--sim.nthread", "2", "--train.torch-threads", "1",
-                        "--train.max-iterations", str(n + 3)], capsys)
+                        "--train.keep-policies", "25", "--train.max-iterations", str(n + 3)], capsys)
     assert code == 0 and f"iterations={n + 3}" in out
     assert len((rd / "config_changes.jsonl").read_text().splitlines()) == len(log)
     from sparsewalk.config.schema import resume_changeable

@@ -118,10 +118,10 @@ def config_diff(a: Config, b: Config, ignore: tuple[str, ...] = ()) -> list[str]
 
 
 RESUME_FREE = ("train.max_iterations", "train.device", "train.run_dir", "train.resume_changes", "sim.nthread",
-               "train.torch_threads", "train.init_curriculum")
+               "train.torch_threads", "train.init_curriculum", "train.keep_policies")
 """Fields that may always differ on ``--resume``: a moved or copied run dir resumes where it is now, the thread
-counts (for example one each for two runs sharing a 2-core host) change the speed, not what is learned, and
-``init_curriculum`` acts only at a fresh start."""
+counts (for example one each for two runs sharing a 2-core host) change the speed, not what is learned,
+``init_curriculum`` acts only at a fresh start, and ``keep_policies`` only adds copies of the slim policy."""
 
 
 def resume_check(saved: Config, cfg: Config, where: Path, iteration: int, log: bool = True) -> list[str]:
