@@ -107,7 +107,8 @@ def test_reward_table_uses_the_paper_weights_scaled_by_dt():
     cfg = RewardConfig(only_positive=False)
     table = reward_table(cfg)
     assert table["collision"][1] == -10.0 and table["lin_vel_tracking"][1] == 1.5
-    assert set(table) == set(REWARD_FUNCTIONS) and table["feet_edge"][1] == -1.0
+    # every term but torso clearance, which is not the paper's and is off unless a recipe weights it
+    assert set(table) == set(REWARD_FUNCTIONS) - {"torso_clearance"} and table["feet_edge"][1] == -1.0
     s = _state(commands=torch.zeros(2, 3))
     total, terms = compute_rewards(s, cfg, table, dt=0.02)
     torch.testing.assert_close(terms["lin_vel_tracking"], torch.full((2,), 1.5 * 0.02))

@@ -61,3 +61,16 @@ def test_bench_policy_prints_the_tick_line(paper_checkpoint, tmp_path, capsys):
     last = capsys.readouterr().out.strip().splitlines()[-1]
     med, p99 = (float(x.split("=")[1]) for x in last.split())
     assert last.startswith("median_ms=") and 0 < med <= p99
+
+
+def test_the_metadata_carries_the_maps_floor_that_the_policy_trained_on():
+    import dataclasses
+
+    from sparsewalk.config import get_preset
+    from sparsewalk.deploy.export import metadata
+
+    cfg = get_preset("hmap_gt")
+    assert metadata(cfg)["heightmaps"]["clip"] == [-1.5, 1.0]
+    raised = dataclasses.replace(cfg, env=dataclasses.replace(
+        cfg.env, obs=dataclasses.replace(cfg.env.obs, heightmap_floor=-0.42)))
+    assert metadata(raised)["heightmaps"]["clip"] == [-0.42, 1.0]  # the runner clips the robot's maps to this

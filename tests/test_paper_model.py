@@ -499,6 +499,22 @@ def test_distillation_refuses_a_teacher_without_ground_truth_maps(tiny_paper, tm
         dataclasses.replace(flat, train=dataclasses.replace(flat.train, teacher="x.pt"))
 
 
+def test_distillation_refuses_a_teacher_whose_maps_floor_elsewhere(tiny_paper, tmp_path):
+    from sparsewalk.config.schema import resume_accepts
+    from sparsewalk.train.checkpoint import CheckpointError
+    from sparsewalk.train.trainer import make_trainer
+
+    path, _ = _teacher_checkpoint(tiny_paper, tmp_path)
+    e = tiny_paper.env
+    cfg = dataclasses.replace(tiny_paper, train=dataclasses.replace(tiny_paper.train, teacher=str(path)),
+                              env=dataclasses.replace(e, obs=dataclasses.replace(e.obs, heightmap_floor=-0.42)))
+    with pytest.raises(CheckpointError, match=r"floor is -1.5 m .* floor at -0.42 m.*--env.obs.heightmap-floor -1.5"):
+        make_trainer(cfg, quiet=True)
+    # a campaign may raise the floor of a running teacher on --resume, by name
+    assert resume_accepts("env.obs.heightmap_floor", ("env.obs.heightmap_floor",))
+    assert not resume_accepts("env.obs.heightmap_floor", ())
+
+
 def test_gt_map_eval_diagnostic_feeds_the_estimator_the_ground_truth():
     from sparsewalk.algo.actor_critic import ActorCritic
     from sparsewalk.algo.paper_ppo import targets_from_critic
@@ -553,6 +569,13 @@ def test_average_command_takes_the_mean_of_the_weights(tiny_paper, tmp_path, cap
     assert "'no_refine'" in err and "'proposed'" in err
     assert main(["average", "--checkpoints", a, "--out", str(tmp_path / "y.pt")]) == 2
     assert "at least 2" in capsys.readouterr().err
+    cf = pa["config"]
+    raised = {**pa, "config": {**cf, "env": {**cf["env"], "obs": {**cf["env"]["obs"], "heightmap_floor": -0.42}}}}
+    d = tmp_path / "d.pt"
+    ckpt.save(d, {k: v for k, v in raised.items() if k != "format"})
+    assert main(["average", "--checkpoints", a, str(d), "--out", str(tmp_path / "z.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "floor -0.42 m" in err and "(-1.5 m)" in err
 
 
 def test_resume_onto_another_tile_pool_restarts_the_recurrent_states_and_keeps_adasmpl(tiny_paper):

@@ -645,6 +645,50 @@ def test_fused_heightmap_kernel_matches_the_torch_path():
     assert ((fused - ref).abs() > 1e-6).float().mean() < 1e-3
 
 
+def test_a_raised_map_floor_shows_every_pit_at_one_depth():
+    """``env.obs.heightmap_floor``: values below it read the floor (both map paths), the others are untouched, and
+    the env's sampler takes it from the config."""
+    from sparsewalk.config import get_preset
+    from sparsewalk.env.env import LocomotionEnv
+    from sparsewalk.sensors import heightmap as hm
+
+    rng = np.random.default_rng(1)
+    shallow, deep = (dataclasses.replace(CFG, pit_depth=(d, d)) for d in (0.3, 0.7))
+    a, b = (generate("balance_beams", 0, c, np.random.default_rng(5)) for c in (shallow, deep))
+    grids = torch.from_numpy(np.stack([a.heights, b.heights]))
+    floor = torch.tensor([-0.3, -0.7])
+    default = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width)
+    raised = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width, clip=(-0.42, 1.0))
+    n = 32
+    base = torch.from_numpy(np.c_[rng.uniform(1.5, 7.0, n), rng.uniform(-0.2, 0.2, n),
+                                  rng.uniform(0.15, 0.3, n)].astype(np.float32))
+    yaw = torch.from_numpy(rng.uniform(-0.3, 0.3, n).astype(np.float32))
+    feet = base[:, None, :2] + torch.from_numpy(rng.normal(size=(n, 4, 2)).astype(np.float32) * 0.15)
+    for tile in (torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.long)):
+        full, low = default.maps(tile, base, yaw, feet), raised.maps(tile, base, yaw, feet)
+        torch.testing.assert_close(low, full.clamp(min=-0.42))
+        ref = torch.cat([raised.body_map(tile, base, yaw).reshape(n, -1),
+                         raised.foot_maps(tile, base, yaw, feet).reshape(n, -1)], -1)
+        assert ((low - ref).abs() > 1e-6).float().mean() < 1e-3
+        assert (full < -0.42).any() and (low >= -0.42).all()
+    # the same beams over a 0.3 m and a 0.7 m pit give the same maps
+    torch.testing.assert_close(raised.maps(torch.zeros(n, dtype=torch.long), base, yaw, feet),
+                               raised.maps(torch.ones(n, dtype=torch.long), base, yaw, feet))
+    assert hm.HEIGHT_CLIP == (-1.5, 1.0) and default.clip == hm.HEIGHT_CLIP
+    cfg = get_preset("hmap_gt")
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=2, terrain="balance_beams",
+                                                           obs=dataclasses.replace(cfg.env.obs, heightmap_floor=-0.42)))
+    env = LocomotionEnv(cfg, seed=0)
+    try:
+        assert env.sampler.clip == (-0.42, 1.0)
+        maps = env.reset()["critic"][:, -661:]
+        assert maps.min() >= -0.42 - 1e-6
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="heightmap_floor"):
+        dataclasses.replace(cfg.env.obs, heightmap_floor=0.2)
+
+
 def test_every_tile_model_shares_one_mjdata_layout():
     """The CPU backend steps every tile (and soft terrain's flat model) with one MjData per thread: their layouts
     must match, which the padding boxes' collision bit keeps (MuJoCo 4.2's rollout refuses a mismatch)."""

@@ -123,6 +123,44 @@ def test_feet_edge_reward_is_gated_by_contact(terrain_cfg):
     env.close()
 
 
+def test_torso_clearance_reward_reads_the_highest_terrain_under_the_torso(terrain_cfg):
+    from sparsewalk.env.rewards import torso_clearance
+
+    e = terrain_cfg.env
+    cfg = dataclasses.replace(terrain_cfg, env=dataclasses.replace(
+        e, rewards=dataclasses.replace(e.rewards, torso_clearance=-10.0, torso_clearance_target=0.3)))
+    env = LocomotionEnv(cfg, seed=0)
+    try:
+        env.reset()
+        for _ in range(3):
+            env.step(torch.zeros(8, 12))
+        s = env.state
+        # the same footprint sampled straight from the tiles: 0.05 m apart over x = -0.25..0.25, y = -0.1..0.1
+        gx, gy = torch.meshgrid(torch.arange(-0.25, 0.2501, 0.05), torch.arange(-0.1, 0.1001, 0.05), indexing="ij")
+        yaw = s.rpy[:, 2:3]
+        c, sn = torch.cos(yaw), torch.sin(yaw)
+        px = s.base_pos[:, :1] + c * gx.reshape(1, -1) - sn * gy.reshape(1, -1)
+        py = s.base_pos[:, 1:2] + sn * gx.reshape(1, -1) + c * gy.reshape(1, -1)
+        h = env.sampler.heights(env.tile, torch.stack([px, py], -1)).amax(-1)
+        torch.testing.assert_close(s.torso_clearance, s.base_pos[:, 2] - h, atol=1e-5, rtol=0)
+        want = (0.3 - (s.base_pos[:, 2] - h)).clamp(min=0)
+        torch.testing.assert_close(torso_clearance(s, cfg.env.rewards), want, atol=1e-5, rtol=0)
+        assert bool((want > 0).any())  # a robot on the start platform stands lower than 0.3 m
+        from sparsewalk.env.rewards import compute_rewards
+
+        _, terms = compute_rewards(s, cfg.env.rewards, env.rewards, env.dt)
+        torch.testing.assert_close(terms["torso_clearance"], -10.0 * env.dt * want, atol=1e-6, rtol=0)
+    finally:
+        env.close()
+    # off by default: no term and no clearance computed
+    env = LocomotionEnv(terrain_cfg, seed=0)
+    try:
+        env.reset()
+        assert "torso_clearance" not in env.rewards and env.state.torso_clearance is None
+    finally:
+        env.close()
+
+
 def test_heightmaps_after_resets_equal_a_full_sample(terrain_cfg):
     e = terrain_cfg.env
     cfg = dataclasses.replace(terrain_cfg, env=dataclasses.replace(

@@ -134,10 +134,17 @@ class ObsConfig:
     """Noise amplitude of joint velocities [rad/s]."""
     clip: float = 100.0
     """Observations are clipped to +-clip after scaling."""
+    heightmap_floor: float = -1.5
+    """Lowest value of H^b and H^f (terrain height minus base height, h(p) - z_base [m]); the highest is 1.0.
+    -1.5 shows every pit at its depth. The campaign's -0.42 shows every pit of Appendix B (0.3-0.7 m deep) as one
+    depth while the base is above 0.12 m, so the maps cannot tell a shallow pit from a deep one: a teacher
+    trained on the exact depths fell on shallow pits only because it saw them (docs/terrain.md, session 28)."""
 
     def __post_init__(self) -> None:
         _positive(self, "history", "scale_ang_vel", "scale_lin_vel", "scale_dof_pos", "scale_dof_vel",
                   "scale_yaw_cmd", "clip")
+        _check(-1.5 <= self.heightmap_floor < 0.0, "ObsConfig.heightmap_floor", self.heightmap_floor,
+               "-1.5 <= heightmap_floor < 0 [m] (below the terrain height under a standing robot, about -0.28)")
         _non_negative(self, "noise_level", "noise_ang_vel", "noise_gravity", "noise_dof_pos", "noise_dof_vel")
 
 
@@ -179,17 +186,24 @@ class RewardConfig:
     foothold: float = -50.0
     """Soft terrain only (``--env.soft-terrain-iterations``): touchdowns whose foot is over a pit of the sparse
     tile (BeamDojo's stage 1). Per touchdown, so with the control period -50 costs 1.0 a miss. Untuned."""
+    torso_clearance: float = 0.0
+    """Not the paper's (0: off): max(0, target - c) [m], c the base height above the highest terrain under the
+    torso's footprint (H^b cells within 0.25 m along and 0.1 m across the body; needs the heightmaps). The campaign
+    (since session 28): the teacher walked balance beams level 0 with its base at 0.17 m, 6 cm lower than on the
+    platforms, and its torso scraped the next stone that stood a few cm higher (docs/terrain.md)."""
+    torso_clearance_target: float = 0.2
+    """Target of ``torso_clearance`` [m]; the torso's underside is 0.055 m below the base."""
     tracking_sigma: float = 0.25
     """Width of the tracking kernels [(m/s)^2, (rad/s)^2]."""
     only_positive: bool = True
     """Clip the total step reward at 0 (legged_gym's only_positive_rewards), so that dying early never pays."""
 
     def __post_init__(self) -> None:
-        _positive(self, "tracking_sigma")
+        _positive(self, "tracking_sigma", "torso_clearance_target")
 
     def weights(self) -> dict[str, float]:
         """Name -> weight of every reward term."""
-        skip = {"tracking_sigma", "only_positive"}
+        skip = {"tracking_sigma", "only_positive", "torso_clearance_target"}
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in skip}
 
 
@@ -736,7 +750,8 @@ class ModelConfig:
             _check(isinstance(getattr(self, name), int), f"ModelConfig.{name}", getattr(self, name), allowed)
 
 
-RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "ppo.epochs",
+RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "env.obs.heightmap_floor",
+                     "ppo.epochs",
                      "ppo.minibatches", "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl",
                      "ppo.max_grad_norm", "train.teacher_mix", "train.teacher_mix_iterations")
 """What ``--train.resume-changes`` may name: settings read afresh at every step or update. A new

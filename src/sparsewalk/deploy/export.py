@@ -114,7 +114,7 @@ def metadata(cfg: Config) -> dict:
             "feet": {"shape": [4, *hm.FOOT_SHAPE], "half": hm.FOOT_HALF, "res": hm.BODY_RES,
                      "order": "per foot in joint_names leg order, x-major around the foot centre, yaw-aligned"},
             "reference": "terrain height minus base height, h(p) - z_base [m]",
-            "clip": list(hm.HEIGHT_CLIP),
+            "clip": [e.obs.heightmap_floor, hm.HEIGHT_CLIP[1]],
         }
     return meta
 

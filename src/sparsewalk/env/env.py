@@ -38,6 +38,8 @@ class StepResult:
 
 FOOTHOLD_PIT = 0.15
 """Soft terrain: a foot over tile cells more than this below the nominal top z = 0 is over a pit [m]."""
+TORSO_ROWS, TORSO_COLS = slice(5, 16), slice(6, 11)
+"""The H^b cells under the torso (0.47 x 0.18 m, ``lite3.xml``): x = -0.25 ... 0.25 m, y = -0.1 ... 0.1 m."""
 
 
 def resolve_device(want: str, physics_device: str) -> torch.device:
@@ -151,7 +153,7 @@ class LocomotionEnv:
         self.on_track = torch.zeros(n, dtype=torch.bool)
         """Envs whose episode started on a foothold of the sparse part (``curriculum.spawn_on_track``)."""
         if self.pool is not None:
-            from sparsewalk.sensors.heightmap import HeightSampler
+            from sparsewalk.sensors.heightmap import HEIGHT_CLIP, HeightSampler
             from sparsewalk.terrain.curriculum import TerrainCurriculum
 
             self.curriculum = TerrainCurriculum(ec.curriculum, self.pool, n, self.terrain_mode, ec.level, self.gen)
@@ -163,7 +165,7 @@ class LocomotionEnv:
                 levels = torch.tensor([lv for _, lv in self.cells])[self.cell_of_env]
                 cur.pin(cur.table[types, levels, (j % per) % ec.curriculum.variants])
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
-                                         ec.terrain_cfg.tile_width)
+                                         ec.terrain_cfg.tile_width, clip=(ec.obs.heightmap_floor, HEIGHT_CLIP[1]))
         self.soft = torch.zeros(n, dtype=torch.bool)
         """Envs whose physics is soft terrain's flat ground this episode (``env.soft_terrain_iterations``)."""
         self.iteration = 0
@@ -380,7 +382,18 @@ class LocomotionEnv:
             foot_contact=foot_force[..., 2].abs() > self.cfg.env.contact_threshold,
             foot_pos=foot_pos,
             feet_edge=feet_edge,
+            torso_clearance=self._torso_clearance() if "torso_clearance" in self.rewards else None,
         )
+
+    def _torso_clearance(self) -> torch.Tensor | None:
+        """(N,) base height above the highest terrain under the torso's footprint: minus the largest H^b value
+        (h - z_base) over the cells within 0.25 m along and 0.1 m across the body; None without heightmaps."""
+        if not self.need_heightmaps or self.heightmaps is None:
+            return None
+        from sparsewalk.sensors.heightmap import BODY_SHAPE
+
+        hb = self.heightmaps[:, :BODY_SHAPE[0] * BODY_SHAPE[1]].view(-1, *BODY_SHAPE)
+        return -hb[:, TORSO_ROWS, TORSO_COLS].amax(dim=(1, 2))
 
     def termination_causes(self, s: RobotState) -> dict[str, torch.Tensor]:
         """Each termination test that is on, by name: (N,) bool, True where it fires on the state ``s``."""

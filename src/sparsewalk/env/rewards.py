@@ -89,6 +89,13 @@ def foothold(s: RobotState, cfg: RewardConfig) -> torch.Tensor:
     return s.foothold_miss.float().sum(-1)
 
 
+def torso_clearance(s: RobotState, cfg: RewardConfig) -> torch.Tensor:
+    """max(0, target - base height above the highest terrain under the torso) [m]; 0 without heightmaps."""
+    if s.torso_clearance is None:
+        return torch.zeros(s.base_pos.shape[0])
+    return (cfg.torso_clearance_target - s.torso_clearance).clamp(min=0.0)
+
+
 REWARD_FUNCTIONS: dict[str, RewardFn] = {
     "lin_vel_tracking": lin_vel_tracking,
     "ang_vel_tracking": ang_vel_tracking,
@@ -105,6 +112,7 @@ REWARD_FUNCTIONS: dict[str, RewardFn] = {
     "stumble": stumble,
     "feet_edge": feet_edge,
     "foothold": foothold,
+    "torso_clearance": torso_clearance,
 }
 
 

@@ -36,3 +36,4 @@ class RobotState:
     foot_pos: torch.Tensor  # (N, 4, 3) world positions of the foot centres
     feet_edge: torch.Tensor  # (N, 4) sum_d omega_d E_d[p_i] at each foot (0 on flat ground)
     foothold_miss: torch.Tensor | None = None  # (N, 4) bool: soft terrain, a touchdown over a pit of the tile
+    torso_clearance: torch.Tensor | None = None  # (N,) base height above the highest terrain under the torso [m]

@@ -6,7 +6,8 @@ x = -0.5 + 0.05 i, y = -0.4 + 0.05 j.
 H^f (foot patches): for each foot, a 5 x 5 grid from -0.1 m to +0.1 m around the foot, yaw-aligned, 5 cm apart.
 
 Height reference: every value is the terrain height minus the base height, h(p) - z_base [m], clipped to
-[-1.5, 1.0]; on flat ground at the nominal stance this is about -0.28.
+[floor, 1.0] (floor: ``env.obs.heightmap_floor``, -1.5 by default); on flat ground at the nominal stance this is
+about -0.28.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ BODY_SHAPE = (33, 17)
 FOOT_HALF = 0.1
 FOOT_SHAPE = (5, 5)
 HEIGHT_CLIP = (-1.5, 1.0)
+"""The default clip; ``HeightSampler(clip=...)`` sets another lower bound."""
 
 
 def body_points() -> torch.Tensor:
@@ -51,7 +53,10 @@ class HeightSampler:
     each env's model. ``floor``: (P,) height outside a tile.
     """
 
-    def __init__(self, grids: torch.Tensor, floor: torch.Tensor, res: float, width: float) -> None:
+    def __init__(self, grids: torch.Tensor, floor: torch.Tensor, res: float, width: float,
+                 clip: tuple[float, float] = HEIGHT_CLIP) -> None:
+        self.clip = (float(clip[0]), float(clip[1]))
+        """(low, high) bounds of every map value h(p) - z_base [m]."""
         self.grids = grids.contiguous()
         self.flat = self.grids.view(-1)
         self.floor = floor
@@ -90,7 +95,7 @@ class HeightSampler:
         n = tile.shape[0]
         out = np.empty((n, self.body.shape[0] + 4 * self.foot.shape[0]), dtype=np.float32)
         _numba.sample_maps(self._grids_np, self._floor_np, tile.numpy(), _f32(base_pos), _f32(yaw), _f32(feet_xy),
-                           self._body_np, self._foot_np, self.res, self.width / 2, HEIGHT_CLIP[0], HEIGHT_CLIP[1],
+                           self._body_np, self._foot_np, self.res, self.width / 2, self.clip[0], self.clip[1],
                            out)
         return torch.from_numpy(out)
 
@@ -98,7 +103,7 @@ class HeightSampler:
         """(N, 33, 17) H^b."""
         xy = _yaw_transform(self.body, base_pos[:, :2], yaw)
         h = self.heights(tile, xy) - base_pos[:, 2:3]
-        return h.clamp(*HEIGHT_CLIP).view(-1, *BODY_SHAPE)
+        return h.clamp(*self.clip).view(-1, *BODY_SHAPE)
 
     def foot_maps(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor,
                   feet_xy: torch.Tensor) -> torch.Tensor:
@@ -110,7 +115,7 @@ class HeightSampler:
         py = feet_xy[..., 1:2] + s * ox + c * oy
         xy = torch.stack([px, py], -1).view(n, -1, 2)
         h = self.heights(tile, xy) - base_pos[:, 2:3]
-        return h.clamp(*HEIGHT_CLIP).view(n, 4, *FOOT_SHAPE)
+        return h.clamp(*self.clip).view(n, 4, *FOOT_SHAPE)
 
 
 def _f32(t: torch.Tensor) -> np.ndarray:

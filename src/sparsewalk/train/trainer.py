@@ -574,6 +574,11 @@ def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
         raise ckpt.CheckpointError(
             f"teacher {path} takes {got} inputs (o_t history of {tcfg.env.obs.history}), but this run gives "
             f"{want} (history of {cfg.env.obs.history}): pass --env.obs.history {tcfg.env.obs.history}")
+    tf, f = tcfg.env.obs.heightmap_floor, cfg.env.obs.heightmap_floor
+    if tf != f:
+        raise ckpt.CheckpointError(
+            f"teacher {path} trained on maps whose floor is {tf} m (env.obs.heightmap_floor), but this run's maps "
+            f"floor at {f} m, so the teacher would see pits it never saw: pass --env.obs.heightmap-floor {tf}")
     for p in teacher.parameters():
         p.requires_grad_(False)
     return teacher
