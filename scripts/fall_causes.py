@@ -6,7 +6,10 @@ causes and of the fall positions, and with ``--out`` writes every fall as JSON.
     python scripts/fall_causes.py --checkpoint checkpoints/campaign/teacher/policy.pt --terrain balance_beams --level 6
 
 ``--tile FIELD=LO,HI`` changes a range of the tiles (a what-if, e.g. ``--tile height_variation=0,0`` for flat
-tops), which tells a feature of the tiles that topples the policy from one it copes with.
+tops), which tells a feature of the tiles that topples the policy from one it copes with. ``--seen-pit-depth D``
+changes only what the policy sees: its maps show every pit D deep while the physics keeps the tile's pits, which
+tells a fall the maps cause from one the terrain causes (``--tile pit_depth=0.3,0.34 --seen-pit-depth 0.68``).
+``--maps-floor F`` evaluates with another ``env.obs.heightmap_floor`` than the checkpoint trained on.
 
 A diagnostic for choosing the next recipe change (docs/terrain.md), not a metric: the eval's own figures come from
 `sparsewalk eval`.
@@ -23,7 +26,8 @@ import torch
 
 
 def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: int, seed: int,
-               vx: float = 0.8, tile_changes: dict | None = None) -> tuple[list[dict], int]:
+               vx: float = 0.8, tile_changes: dict | None = None, seen_pit_depth: float | None = None,
+               maps_floor: float | None = None) -> tuple[list[dict], int]:
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.eval.crossing import SUCCESS_DISTANCE, crossing_config
     from sparsewalk.eval.policy_io import deterministic_actor, load_policy
@@ -33,7 +37,17 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
     if tile_changes:  # a what-if on other tiles than Appendix B's (the eval's own figures never do this)
         ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(
             ecfg.env, terrain_cfg=dataclasses.replace(ecfg.env.terrain_cfg, **tile_changes)))
+    if maps_floor is not None:
+        ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(
+            ecfg.env, obs=dataclasses.replace(ecfg.env.obs, heightmap_floor=maps_floor)))
     env = LocomotionEnv(ecfg, seed=seed)
+    if seen_pit_depth is not None:  # the maps' grids only: the MuJoCo models keep the tiles' pits
+        sampler = env.sampler
+        for p, grid in enumerate(sampler.grids):
+            grid[grid <= float(sampler.floor[p]) + 1e-4] = -seen_pit_depth
+        sampler.floor.fill_(-seen_pit_depth)
+        if sampler.use_numba:
+            sampler._floor_np = sampler.floor.numpy().astype("float32")
     seen: dict = {}
     inner = env._terminated
 
@@ -82,12 +96,17 @@ def main() -> None:
     p.add_argument("--out", default=None, help="write every fall as JSON here")
     p.add_argument("--tile", action="append", default=[], metavar="FIELD=LO,HI",
                    help="what-if: set a TerrainConfig range, e.g. height_variation=0,0 (repeatable)")
+    p.add_argument("--seen-pit-depth", type=float, default=None, metavar="D",
+                   help="what-if: the policy's maps show every pit D m deep; the physics keeps the tiles' pits")
+    p.add_argument("--maps-floor", type=float, default=None, metavar="F",
+                   help="what-if: evaluate with env.obs.heightmap_floor F instead of the checkpoint's")
     a = p.parse_args()
     changes = {}
     for item in a.tile:
         field, _, value = item.partition("=")
         changes[field] = tuple(float(v) for v in value.split(","))
-    falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed, tile_changes=changes)
+    falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed, tile_changes=changes,
+                          seen_pit_depth=a.seen_pit_depth, maps_floor=a.maps_floor)
     print(f"{a.terrain} level {a.level}: {len(falls)} of {n} robots fell")
     causes = Counter("+".join(f["causes"]) or "?" for f in falls)
     for c, k in causes.most_common():
