@@ -9,7 +9,8 @@ causes and of the fall positions, and with ``--out`` writes every fall as JSON.
 tops), which tells a feature of the tiles that topples the policy from one it copes with. ``--seen-pit-depth D``
 changes only what the policy sees: its maps show every pit D deep while the physics keeps the tile's pits, which
 tells a fall the maps cause from one the terrain causes (``--tile pit_depth=0.3,0.34 --seen-pit-depth 0.68``).
-``--maps-floor F`` evaluates with another ``env.obs.heightmap_floor`` than the checkpoint trained on.
+``--maps-floor F`` evaluates with another ``env.obs.heightmap_floor`` than the checkpoint trained on, and
+``--maps-pit-value V`` with every map value below that floor reading V (``env.obs.heightmap_pit_value``).
 
 A diagnostic for choosing the next recipe change (docs/terrain.md), not a metric: the eval's own figures come from
 `sparsewalk eval`.
@@ -27,7 +28,7 @@ import torch
 
 def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: int, seed: int,
                vx: float = 0.8, tile_changes: dict | None = None, seen_pit_depth: float | None = None,
-               maps_floor: float | None = None) -> tuple[list[dict], int]:
+               maps_floor: float | None = None, maps_pit_value: float | None = None) -> tuple[list[dict], int]:
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.eval.crossing import SUCCESS_DISTANCE, crossing_config
     from sparsewalk.eval.policy_io import deterministic_actor, load_policy
@@ -37,9 +38,11 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
     if tile_changes:  # a what-if on other tiles than Appendix B's (the eval's own figures never do this)
         ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(
             ecfg.env, terrain_cfg=dataclasses.replace(ecfg.env.terrain_cfg, **tile_changes)))
-    if maps_floor is not None:
-        ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(
-            ecfg.env, obs=dataclasses.replace(ecfg.env.obs, heightmap_floor=maps_floor)))
+    if maps_floor is not None or maps_pit_value is not None:
+        obs = ecfg.env.obs
+        obs = dataclasses.replace(obs, heightmap_floor=obs.heightmap_floor if maps_floor is None else maps_floor,
+                                  heightmap_pit_value=maps_pit_value)
+        ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(ecfg.env, obs=obs))
     env = LocomotionEnv(ecfg, seed=seed)
     if seen_pit_depth is not None:  # the maps' grids only: the MuJoCo models keep the tiles' pits
         sampler = env.sampler
@@ -100,13 +103,16 @@ def main() -> None:
                    help="what-if: the policy's maps show every pit D m deep; the physics keeps the tiles' pits")
     p.add_argument("--maps-floor", type=float, default=None, metavar="F",
                    help="what-if: evaluate with env.obs.heightmap_floor F instead of the checkpoint's")
+    p.add_argument("--maps-pit-value", type=float, default=None, metavar="V",
+                   help="what-if: with --maps-floor, every map value below the floor reads V (env.obs.heightmap_pit_value)")
     a = p.parse_args()
     changes = {}
     for item in a.tile:
         field, _, value = item.partition("=")
         changes[field] = tuple(float(v) for v in value.split(","))
     falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed, tile_changes=changes,
-                          seen_pit_depth=a.seen_pit_depth, maps_floor=a.maps_floor)
+                          seen_pit_depth=a.seen_pit_depth, maps_floor=a.maps_floor,
+                          maps_pit_value=a.maps_pit_value)
     print(f"{a.terrain} level {a.level}: {len(falls)} of {n} robots fell")
     causes = Counter("+".join(f["causes"]) or "?" for f in falls)
     for c, k in causes.most_common():

@@ -1,8 +1,10 @@
 """The ablation-suite runner and the report, on a tiny budget (the CI smoke test)."""
 
+import dataclasses
 import json
 
 import pytest
+import torch
 
 
 def test_tiny_suite_runs_skips_done_runs_and_reports(tmp_path, capsys):
@@ -208,3 +210,36 @@ def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tm
         cs.main([f"old={a}", "--cells", "beams:0"])
     with pytest.raises(SystemExit, match="not a sweep report"):
         cs.main([f"x={tmp_path / 'missing.json'}"])
+
+
+def test_set_config_script_changes_run_time_settings_and_refuses_the_architecture(tmp_path, capsys):
+    """``scripts/set_config.py``: a copy with the named values changed (checked as for training), the weights
+    untouched; architecture fields, unknown keys and bad values are refused with what is allowed."""
+    import importlib.util
+    from pathlib import Path
+
+    from sparsewalk.algo.actor_critic import actor_critic_for
+    from sparsewalk.config import get_preset
+    from sparsewalk.env.observations import obs_dims
+    from sparsewalk.train import checkpoint as ckpt
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "set_config.py"
+    spec = importlib.util.spec_from_file_location("set_config", path)
+    sc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sc)
+    cfg = get_preset("hmap_gt")
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, actor_hidden=(16,), critic_hidden=(16,)))
+    pol = actor_critic_for(cfg, *obs_dims(cfg.env))
+    src, dst = tmp_path / "a.pt", tmp_path / "b.pt"
+    ckpt.save(src, {"config": cfg.to_dict(), "iteration": 3, "env_steps": 7, "wall_time": 0.0, "policy": pol.state_dict()})
+    assert sc.main([str(src), str(dst), "env.obs.heightmap_floor=-0.42", "env.obs.heightmap_pit_value=-1.0"]) == 0
+    new = ckpt.load(dst)
+    obs = new["config_obj"].env.obs
+    assert (obs.heightmap_floor, obs.heightmap_pit_value) == (-0.42, -1.0) and new["iteration"] == 3
+    assert all(torch.equal(v, pol.state_dict()[k]) for k, v in new["policy"].items())
+    capsys.readouterr()
+    for item, needle in (("ppo.actor_hidden=[8]", "architecture field"), ("env.obs.nope=1", "unknown config key"),
+                         ("env.obs.heightmap_pit_value=-0.2", "heightmap_pit_value"), ("env.obs", "dotted.key=value")):
+        assert sc.main([str(src), str(tmp_path / "c.pt"), item]) == 2
+        assert needle in capsys.readouterr().err
+    assert not (tmp_path / "c.pt").exists()

@@ -74,3 +74,26 @@ def test_the_metadata_carries_the_maps_floor_that_the_policy_trained_on():
     raised = dataclasses.replace(cfg, env=dataclasses.replace(
         cfg.env, obs=dataclasses.replace(cfg.env.obs, heightmap_floor=-0.42)))
     assert metadata(raised)["heightmaps"]["clip"] == [-0.42, 1.0]  # the runner clips the robot's maps to this
+    assert metadata(raised)["heightmaps"]["pit_value"] is None
+
+
+def test_the_runner_shows_the_robots_maps_as_the_policy_trained_on_them():
+    """``map_view``: the metadata's clip, and with a pit value every value below the floor reads it (as
+    ``env.obs.heightmap_pit_value`` does in training); applying it twice changes nothing."""
+    import dataclasses
+
+    import numpy as np
+
+    from sparsewalk.config import get_preset
+    from sparsewalk.deploy.export import metadata
+    from sparsewalk.deploy.runner import map_view
+
+    cfg = get_preset("hmap_gt")
+    snap = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, obs=dataclasses.replace(
+        cfg.env.obs, heightmap_floor=-0.42, heightmap_pit_value=-1.0)))
+    hm = metadata(snap)["heightmaps"]
+    assert hm["clip"] == [-0.42, 1.0] and hm["pit_value"] == -1.0
+    h = np.array([-2.0, -0.6, -0.43, -0.42, -0.3, 0.5, 1.4])
+    np.testing.assert_allclose(map_view(h, hm), [-1.0, -1.0, -1.0, -0.42, -0.3, 0.5, 1.0])
+    np.testing.assert_allclose(map_view(map_view(h, hm), hm), map_view(h, hm))
+    np.testing.assert_allclose(map_view(h, metadata(cfg)["heightmaps"]), [-1.5, -0.6, -0.43, -0.42, -0.3, 0.5, 1.0])

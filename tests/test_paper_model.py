@@ -510,6 +510,17 @@ def test_distillation_refuses_a_teacher_whose_maps_floor_elsewhere(tiny_paper, t
                               env=dataclasses.replace(e, obs=dataclasses.replace(e.obs, heightmap_floor=-0.42)))
     with pytest.raises(CheckpointError, match=r"floor is -1.5 m .* floor at -0.42 m.*--env.obs.heightmap-floor -1.5"):
         make_trainer(cfg, quiet=True)
+    # a teacher whose cells below the floor read a pit value, and a student whose maps only clip there
+    from sparsewalk.train import checkpoint as ckpt
+
+    payload = ckpt.load(path)
+    obs = payload["config"]["env"]["obs"]
+    obs.update(heightmap_floor=-0.42, heightmap_pit_value=-1.0)
+    snapped = tmp_path / "snapped.pt"
+    ckpt.save(snapped, {k: v for k, v in payload.items() if k not in ("format", "config_obj")})
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, teacher=str(snapped)))
+    with pytest.raises(CheckpointError, match=r"read -1.0 \(env.obs.heightmap_pit_value\).*read None.*pit-value -1.0"):
+        make_trainer(cfg, quiet=True)
     # a campaign may raise the floor of a running teacher on --resume, by name
     assert resume_accepts("env.obs.heightmap_floor", ("env.obs.heightmap_floor",))
     assert not resume_accepts("env.obs.heightmap_floor", ())
@@ -575,7 +586,7 @@ def test_average_command_takes_the_mean_of_the_weights(tiny_paper, tmp_path, cap
     ckpt.save(d, {k: v for k, v in raised.items() if k != "format"})
     assert main(["average", "--checkpoints", a, str(d), "--out", str(tmp_path / "z.pt")]) == 2
     err = capsys.readouterr().err
-    assert "floor -0.42 m" in err and "(-1.5 m)" in err
+    assert "(-0.42, None)" in err and "(-1.5, None)" in err and "heightmap_pit_value" in err
 
 
 def test_resume_onto_another_tile_pool_restarts_the_recurrent_states_and_keeps_adasmpl(tiny_paper):

@@ -689,6 +689,50 @@ def test_a_raised_map_floor_shows_every_pit_at_one_depth():
         dataclasses.replace(cfg.env.obs, heightmap_floor=0.2)
 
 
+def test_a_pit_value_shows_every_pit_at_one_deep_looking_depth():
+    """``env.obs.heightmap_pit_value``: below the floor every value reads the pit value (both map paths), values
+    at or above the floor are the exact ones, a 0.3 m and a 0.7 m pit read the same, and the env takes it from the
+    config."""
+    from sparsewalk.config import get_preset
+    from sparsewalk.env.env import LocomotionEnv
+
+    rng = np.random.default_rng(2)
+    shallow, deep = (dataclasses.replace(CFG, pit_depth=(d, d)) for d in (0.3, 0.7))
+    a, b = (generate("balance_beams", 0, c, np.random.default_rng(5)) for c in (shallow, deep))
+    grids = torch.from_numpy(np.stack([a.heights, b.heights]))
+    floor = torch.tensor([-0.3, -0.7])
+    exact = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width)
+    snap = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width, clip=(-0.42, 1.0), pit_value=-1.0)
+    n = 32
+    base = torch.from_numpy(np.c_[rng.uniform(1.5, 7.0, n), rng.uniform(-0.2, 0.2, n),
+                                  rng.uniform(0.15, 0.3, n)].astype(np.float32))
+    yaw = torch.from_numpy(rng.uniform(-0.3, 0.3, n).astype(np.float32))
+    feet = base[:, None, :2] + torch.from_numpy(rng.normal(size=(n, 4, 2)).astype(np.float32) * 0.15)
+    for tile in (torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.long)):
+        full, view = exact.maps(tile, base, yaw, feet), snap.maps(tile, base, yaw, feet)
+        pit = full < -0.42
+        assert pit.any() and (~pit).any()
+        assert (view[pit] == -1.0).all()
+        torch.testing.assert_close(view[~pit], full[~pit])
+        ref = torch.cat([snap.body_map(tile, base, yaw).reshape(n, -1),
+                         snap.foot_maps(tile, base, yaw, feet).reshape(n, -1)], -1)
+        assert ((view - ref).abs() > 1e-6).float().mean() < 1e-3
+    torch.testing.assert_close(snap.maps(torch.zeros(n, dtype=torch.long), base, yaw, feet),
+                               snap.maps(torch.ones(n, dtype=torch.long), base, yaw, feet))
+    cfg = get_preset("hmap_gt")
+    obs = dataclasses.replace(cfg.env.obs, heightmap_floor=-0.42, heightmap_pit_value=-1.0)
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=2, terrain="balance_beams", obs=obs))
+    env = LocomotionEnv(cfg, seed=0)
+    try:
+        assert env.sampler.clip == (-0.42, 1.0) and env.sampler.pit_value == -1.0
+        maps = env.reset()["critic"][:, -661:]
+        assert ((maps >= -0.42 - 1e-6) | (maps == -1.0)).all()
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="heightmap_pit_value.*< heightmap_floor"):
+        dataclasses.replace(obs, heightmap_pit_value=-0.3)
+
+
 def test_every_tile_model_shares_one_mjdata_layout():
     """The CPU backend steps every tile (and soft terrain's flat model) with one MjData per thread: their layouts
     must match, which the padding boxes' collision bit keeps (MuJoCo 4.2's rollout refuses a mismatch)."""

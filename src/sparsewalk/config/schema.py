@@ -139,12 +139,20 @@ class ObsConfig:
     -1.5 shows every pit at its depth. The campaign's -0.42 shows every pit of Appendix B (0.3-0.7 m deep) as one
     depth while the base is above 0.12 m, so the maps cannot tell a shallow pit from a deep one: a teacher
     trained on the exact depths fell on shallow pits only because it saw them (docs/terrain.md, session 28)."""
+    heightmap_pit_value: float | None = None
+    """What every map cell below ``heightmap_floor`` reads [m]: None, the floor itself (a clip). Below the floor, a
+    single low value shows every pit at one depth that looks deep: with floor -0.42 and -1.0, a 0.3 m pit looks
+    like a 0.7 m one (docs/terrain.md, session 29)."""
 
     def __post_init__(self) -> None:
         _positive(self, "history", "scale_ang_vel", "scale_lin_vel", "scale_dof_pos", "scale_dof_vel",
                   "scale_yaw_cmd", "clip")
         _check(-1.5 <= self.heightmap_floor < 0.0, "ObsConfig.heightmap_floor", self.heightmap_floor,
                "-1.5 <= heightmap_floor < 0 [m] (below the terrain height under a standing robot, about -0.28)")
+        if self.heightmap_pit_value is not None:
+            _check(-1.5 <= self.heightmap_pit_value < self.heightmap_floor, "ObsConfig.heightmap_pit_value",
+                   self.heightmap_pit_value, f"None or -1.5 <= heightmap_pit_value < heightmap_floor "
+                   f"({self.heightmap_floor}) [m]")
         _non_negative(self, "noise_level", "noise_ang_vel", "noise_gravity", "noise_dof_pos", "noise_dof_vel")
 
 
@@ -751,7 +759,7 @@ class ModelConfig:
 
 
 RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "env.obs.heightmap_floor",
-                     "ppo.epochs",
+                     "env.obs.heightmap_pit_value", "ppo.epochs",
                      "ppo.minibatches", "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl",
                      "ppo.max_grad_norm", "train.teacher_mix", "train.teacher_mix_iterations")
 """What ``--train.resume-changes`` may name: settings read afresh at every step or update. A new

@@ -136,7 +136,9 @@ class SimRobot:
         feet = d.site_xpos[self.foot_sites, :2]
         px = np.concatenate([base[0] + c * bx - s * by, (feet[:, 0:1] + c * fx - s * fy).ravel()])
         py = np.concatenate([base[1] + s * bx + c * by, (feet[:, 1:2] + s * fx + c * fy).ravel()])
-        h = np.clip(self._terrain(px, py) - base[2], *hm["clip"])
+        from sparsewalk.deploy.runner import map_view
+
+        h = map_view(self._terrain(px, py) - base[2], hm)
         return Heightmaps(h[:bx.size].reshape(hm["body"]["shape"]), h[bx.size:].reshape(hm["feet"]["shape"]),
                           self.now())
 

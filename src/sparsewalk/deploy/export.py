@@ -115,6 +115,8 @@ def metadata(cfg: Config) -> dict:
                      "order": "per foot in joint_names leg order, x-major around the foot centre, yaw-aligned"},
             "reference": "terrain height minus base height, h(p) - z_base [m]",
             "clip": [e.obs.heightmap_floor, hm.HEIGHT_CLIP[1]],
+            # every value below the clip's floor reads this instead (env.obs.heightmap_pit_value); None: a clip
+            "pit_value": e.obs.heightmap_pit_value,
         }
     return meta
 

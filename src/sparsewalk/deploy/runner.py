@@ -79,6 +79,15 @@ def yaw(quat: np.ndarray) -> float:
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+def map_view(h: np.ndarray, hm: dict) -> np.ndarray:
+    """Heightmap values h(p) - z_base as the policy trained on them (the metadata's ``heightmaps``): clipped to
+    ``clip``, and with ``pit_value`` set, every value below the clip's floor reads it. Idempotent."""
+    lo, hi = hm["clip"]
+    out = np.clip(h, lo, hi)
+    pit = hm.get("pit_value")
+    return out if pit is None else np.where(np.asarray(h) < lo, pit, out)
+
+
 def depth_to_input(frame: DepthFrame, meta: dict) -> np.ndarray:
     """A metric frame -> the (H, W) policy input: crop to the trained field of view around the principal
     point, nearest-neighbour resize, invalid -> far, clip, normalise (metadata ``depth``)."""
@@ -234,10 +243,9 @@ class PolicyRunner:
                                  f"takes {hm['body']['shape']}, {hm['feet']['shape']}")
             if not (np.all(np.isfinite(maps.body)) and np.all(np.isfinite(maps.feet))):
                 return self.stop("non-finite heightmap")
-            lo, hi = hm["clip"]
             feeds["history"] = self.history.reshape(1, -1).astype(np.float32)
-            feeds["body_map"] = np.clip(maps.body, lo, hi)[None].astype(np.float32)
-            feeds["foot_maps"] = np.clip(maps.feet, lo, hi)[None].astype(np.float32)
+            feeds["body_map"] = map_view(maps.body, hm)[None].astype(np.float32)
+            feeds["foot_maps"] = map_view(maps.feet, hm)[None].astype(np.float32)
         else:
             feeds["obs"] = self.history.reshape(1, -1).astype(np.float32)
         out = dict(zip(self.outputs, self.sess.run(self.outputs, feeds)))

@@ -165,7 +165,8 @@ class LocomotionEnv:
                 levels = torch.tensor([lv for _, lv in self.cells])[self.cell_of_env]
                 cur.pin(cur.table[types, levels, (j % per) % ec.curriculum.variants])
             self.sampler = HeightSampler(self.pool.heights, self.pool.floor, ec.terrain_cfg.resolution,
-                                         ec.terrain_cfg.tile_width, clip=(ec.obs.heightmap_floor, HEIGHT_CLIP[1]))
+                                         ec.terrain_cfg.tile_width, clip=(ec.obs.heightmap_floor, HEIGHT_CLIP[1]),
+                                         pit_value=ec.obs.heightmap_pit_value)
         self.soft = torch.zeros(n, dtype=torch.bool)
         """Envs whose physics is soft terrain's flat ground this episode (``env.soft_terrain_iterations``)."""
         self.iteration = 0

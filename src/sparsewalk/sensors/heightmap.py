@@ -7,7 +7,7 @@ H^f (foot patches): for each foot, a 5 x 5 grid from -0.1 m to +0.1 m around the
 
 Height reference: every value is the terrain height minus the base height, h(p) - z_base [m], clipped to
 [floor, 1.0] (floor: ``env.obs.heightmap_floor``, -1.5 by default); on flat ground at the nominal stance this is
-about -0.28.
+about -0.28. With ``env.obs.heightmap_pit_value`` v, every value below the floor reads v instead.
 """
 
 from __future__ import annotations
@@ -54,9 +54,11 @@ class HeightSampler:
     """
 
     def __init__(self, grids: torch.Tensor, floor: torch.Tensor, res: float, width: float,
-                 clip: tuple[float, float] = HEIGHT_CLIP) -> None:
+                 clip: tuple[float, float] = HEIGHT_CLIP, pit_value: float | None = None) -> None:
         self.clip = (float(clip[0]), float(clip[1]))
         """(low, high) bounds of every map value h(p) - z_base [m]."""
+        self.pit_value = None if pit_value is None else float(pit_value)
+        """What every value below ``clip[0]`` reads instead of ``clip[0]``; None: a plain clip."""
         self.grids = grids.contiguous()
         self.flat = self.grids.view(-1)
         self.floor = floor
@@ -95,15 +97,25 @@ class HeightSampler:
         n = tile.shape[0]
         out = np.empty((n, self.body.shape[0] + 4 * self.foot.shape[0]), dtype=np.float32)
         _numba.sample_maps(self._grids_np, self._floor_np, tile.numpy(), _f32(base_pos), _f32(yaw), _f32(feet_xy),
-                           self._body_np, self._foot_np, self.res, self.width / 2, self.clip[0], self.clip[1],
+                           self._body_np, self._foot_np, self.res, self.width / 2, self._low, self.clip[1],
                            out)
-        return torch.from_numpy(out)
+        return self._below_floor(torch.from_numpy(out))
+
+    @property
+    def _low(self) -> float:
+        """The clip's lower bound before :meth:`_below_floor`: the pit value sits below the floor."""
+        return self.clip[0] if self.pit_value is None else min(self.pit_value, self.clip[0])
+
+    def _below_floor(self, h: torch.Tensor) -> torch.Tensor:
+        if self.pit_value is None:
+            return h
+        return torch.where(h < self.clip[0], torch.full_like(h, self.pit_value), h)
 
     def body_map(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
         """(N, 33, 17) H^b."""
         xy = _yaw_transform(self.body, base_pos[:, :2], yaw)
         h = self.heights(tile, xy) - base_pos[:, 2:3]
-        return h.clamp(*self.clip).view(-1, *BODY_SHAPE)
+        return self._below_floor(h.clamp(self._low, self.clip[1])).view(-1, *BODY_SHAPE)
 
     def foot_maps(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor,
                   feet_xy: torch.Tensor) -> torch.Tensor:
@@ -115,7 +127,7 @@ class HeightSampler:
         py = feet_xy[..., 1:2] + s * ox + c * oy
         xy = torch.stack([px, py], -1).view(n, -1, 2)
         h = self.heights(tile, xy) - base_pos[:, 2:3]
-        return h.clamp(*self.clip).view(n, 4, *FOOT_SHAPE)
+        return self._below_floor(h.clamp(self._low, self.clip[1])).view(n, 4, *FOOT_SHAPE)
 
 
 def _f32(t: torch.Tensor) -> np.ndarray:

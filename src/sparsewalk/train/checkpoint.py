@@ -160,11 +160,12 @@ def average_policies(paths: list[str | Path]) -> dict[str, Any]:
         if preset != presets[0]:
             raise CheckpointError(f"cannot average {path} (preset {preset!r}) with {paths[0]} (preset {presets[0]!r}): "
                                   "all checkpoints must come from the same preset")
-        floors = [q["config"].get("env", {}).get("obs", {}).get("heightmap_floor", -1.5) for q in (first, p)]
-        if floors[0] != floors[1]:
-            raise CheckpointError(f"cannot average {path} (maps' floor {floors[1]} m) with {paths[0]} ({floors[0]} m): "
-                                  "their policies read different maps (env.obs.heightmap_floor); allowed: "
-                                  "checkpoints that trained on the same floor")
+        views = [(q["config"].get("env", {}).get("obs", {}).get("heightmap_floor", -1.5),
+                  q["config"].get("env", {}).get("obs", {}).get("heightmap_pit_value")) for q in (first, p)]
+        if views[0] != views[1]:
+            raise CheckpointError(f"cannot average {path} (maps' floor, pit value {views[1]}) with {paths[0]} "
+                                  f"({views[0]}): their policies read different maps (env.obs.heightmap_floor, "
+                                  "env.obs.heightmap_pit_value); allowed: checkpoints that trained on the same maps")
         a, b = first["policy"], p["policy"]
         bad = sorted(set(a) ^ set(b)) or [k for k in a if a[k].shape != b[k].shape]
         if bad:

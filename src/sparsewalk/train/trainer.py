@@ -579,6 +579,12 @@ def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
         raise ckpt.CheckpointError(
             f"teacher {path} trained on maps whose floor is {tf} m (env.obs.heightmap_floor), but this run's maps "
             f"floor at {f} m, so the teacher would see pits it never saw: pass --env.obs.heightmap-floor {tf}")
+    tv, v = tcfg.env.obs.heightmap_pit_value, cfg.env.obs.heightmap_pit_value
+    if tv != v:
+        flag = "(leave it out)" if tv is None else str(tv)
+        raise ckpt.CheckpointError(
+            f"teacher {path} trained on maps whose cells below the floor read {tv} (env.obs.heightmap_pit_value), "
+            f"but this run's read {v}: pass --env.obs.heightmap-pit-value {flag}")
     for p in teacher.parameters():
         p.requires_grad_(False)
     return teacher
