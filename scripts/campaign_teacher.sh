@@ -9,9 +9,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher26b}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher29}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
 # were lost with their hosts; teacher24 (session 24) trained on an older beams ladder, teacher26 (session 26) on this
-# recipe with beam-level-power 0.5
+# recipe with beam-level-power 0.5; teacher28 is teacher26b (sessions 26-27, to iteration 443) resumed with the maps'
+# floor at -0.42 and later a torso-clearance penalty (lost with its host); teacher29 (session 29) starts from the
+# committed policy (teacher26b iteration 175) with every pit shown at one deep-looking depth
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
 RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.4
@@ -28,5 +30,11 @@ RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curricul
         # 0.4 (0.35) with half of their levels drawn uniformly (revisit-focus 0.5, was 0.75). Side by side from the
         # session-25 policy, 4.3 M env steps each, power 0.7 held the easy beams of the unseen tiles a little better
         # than power 0.5, but neither fixed level 0 on shallow pits (docs/terrain.md)
-        --env.terrain-cfg.beam-level-power 0.7)
+        --env.terrain-cfg.beam-level-power 0.7
+        # since session 29 (teacher29): every map value below -0.42 m (h(p) - z_base) reads -1.0, so that every pit
+        # of Appendix B looks the same, and deep. teacher26b fell on balance beams level 0 with 0.30-0.34 m pits
+        # (13 of 20) and crossed the same stones with 0.66-0.70 m pits (1 of 20), and crossed the shallow ones again
+        # (1 of 20) when only its maps showed them 0.68 m deep: what it saw toppled it, not the physics. Session
+        # 28's floor alone (pits read -0.42, i.e. shallow) did not help in 150 iterations (docs/terrain.md)
+        --env.obs.heightmap-floor -0.42 --env.obs.heightmap-pit-value -1.0)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"
