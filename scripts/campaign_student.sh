@@ -17,7 +17,12 @@ cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
 RUN_DIR=${RUN_DIR:-$HOME/campaign/student20}
 WARM=${WARM:-checkpoints/campaign/student/policy.pt}
-RECIPE=(--preset proposed_campaign --train.teacher checkpoints/campaign/teacher/policy.pt --ppo.epochs 1
+# The labeller. Since session 29 the campaign teacher reads every pit at one depth (env.obs.heightmap_floor -0.42,
+# heightmap_pit_value -1.0), and a distillation refuses a teacher whose maps read otherwise than the student's:
+# pass the same view (--env.obs.heightmap-floor -0.42 --env.obs.heightmap-pit-value -1.0, which also makes the
+# T-RCr's target show every pit at -1.0), or TEACHER=checkpoints/hmap_gt/policy.pt (exact maps)
+TEACHER=${TEACHER:-checkpoints/campaign/teacher/policy.pt}
+RECIPE=(--preset proposed_campaign --train.teacher "$TEACHER" --ppo.epochs 1
         --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35 --env.curriculum.revisit-focus 0.75
         --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16 --env.curriculum.class-weights 0.7 0.15 0.15
         --env.curriculum.arrival-level peers --train.save-interval 10
