@@ -645,6 +645,23 @@ def test_fused_heightmap_kernel_matches_the_torch_path():
     assert ((fused - ref).abs() > 1e-6).float().mean() < 1e-3
 
 
+def _beams_over_two_pits(seed: int, **sampler_kw):
+    """The same level-0 balance beams over a 0.3 m pit (tile 0) and a 0.7 m one (tile 1): (exact sampler, sampler
+    with ``sampler_kw``, base, yaw, feet) for 32 robots at random poses over the beams."""
+    rng = np.random.default_rng(seed)
+    shallow, deep = (dataclasses.replace(CFG, pit_depth=(d, d)) for d in (0.3, 0.7))
+    a, b = (generate("balance_beams", 0, c, np.random.default_rng(5)) for c in (shallow, deep))
+    grids = torch.from_numpy(np.stack([a.heights, b.heights]))
+    floor = torch.tensor([-0.3, -0.7])
+    n = 32
+    base = torch.from_numpy(np.c_[rng.uniform(1.5, 7.0, n), rng.uniform(-0.2, 0.2, n),
+                                  rng.uniform(0.15, 0.3, n)].astype(np.float32))
+    yaw = torch.from_numpy(rng.uniform(-0.3, 0.3, n).astype(np.float32))
+    feet = base[:, None, :2] + torch.from_numpy(rng.normal(size=(n, 4, 2)).astype(np.float32) * 0.15)
+    return (HeightSampler(grids, floor, CFG.resolution, CFG.tile_width),
+            HeightSampler(grids, floor, CFG.resolution, CFG.tile_width, **sampler_kw), base, yaw, feet)
+
+
 def test_a_raised_map_floor_shows_every_pit_at_one_depth():
     """``env.obs.heightmap_floor``: values below it read the floor (both map paths), the others are untouched, and
     the env's sampler takes it from the config."""
@@ -652,18 +669,8 @@ def test_a_raised_map_floor_shows_every_pit_at_one_depth():
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.sensors import heightmap as hm
 
-    rng = np.random.default_rng(1)
-    shallow, deep = (dataclasses.replace(CFG, pit_depth=(d, d)) for d in (0.3, 0.7))
-    a, b = (generate("balance_beams", 0, c, np.random.default_rng(5)) for c in (shallow, deep))
-    grids = torch.from_numpy(np.stack([a.heights, b.heights]))
-    floor = torch.tensor([-0.3, -0.7])
-    default = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width)
-    raised = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width, clip=(-0.42, 1.0))
-    n = 32
-    base = torch.from_numpy(np.c_[rng.uniform(1.5, 7.0, n), rng.uniform(-0.2, 0.2, n),
-                                  rng.uniform(0.15, 0.3, n)].astype(np.float32))
-    yaw = torch.from_numpy(rng.uniform(-0.3, 0.3, n).astype(np.float32))
-    feet = base[:, None, :2] + torch.from_numpy(rng.normal(size=(n, 4, 2)).astype(np.float32) * 0.15)
+    default, raised, base, yaw, feet = _beams_over_two_pits(1, clip=(-0.42, 1.0))
+    n = base.shape[0]
     for tile in (torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.long)):
         full, low = default.maps(tile, base, yaw, feet), raised.maps(tile, base, yaw, feet)
         torch.testing.assert_close(low, full.clamp(min=-0.42))
@@ -696,18 +703,8 @@ def test_a_pit_value_shows_every_pit_at_one_deep_looking_depth():
     from sparsewalk.config import get_preset
     from sparsewalk.env.env import LocomotionEnv
 
-    rng = np.random.default_rng(2)
-    shallow, deep = (dataclasses.replace(CFG, pit_depth=(d, d)) for d in (0.3, 0.7))
-    a, b = (generate("balance_beams", 0, c, np.random.default_rng(5)) for c in (shallow, deep))
-    grids = torch.from_numpy(np.stack([a.heights, b.heights]))
-    floor = torch.tensor([-0.3, -0.7])
-    exact = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width)
-    snap = HeightSampler(grids, floor, CFG.resolution, CFG.tile_width, clip=(-0.42, 1.0), pit_value=-1.0)
-    n = 32
-    base = torch.from_numpy(np.c_[rng.uniform(1.5, 7.0, n), rng.uniform(-0.2, 0.2, n),
-                                  rng.uniform(0.15, 0.3, n)].astype(np.float32))
-    yaw = torch.from_numpy(rng.uniform(-0.3, 0.3, n).astype(np.float32))
-    feet = base[:, None, :2] + torch.from_numpy(rng.normal(size=(n, 4, 2)).astype(np.float32) * 0.15)
+    exact, snap, base, yaw, feet = _beams_over_two_pits(2, clip=(-0.42, 1.0), pit_value=-1.0)
+    n = base.shape[0]
     for tile in (torch.zeros(n, dtype=torch.long), torch.ones(n, dtype=torch.long)):
         full, view = exact.maps(tile, base, yaw, feet), snap.maps(tile, base, yaw, feet)
         pit = full < -0.42
