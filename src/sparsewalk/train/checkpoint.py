@@ -160,8 +160,8 @@ def average_policies(paths: list[str | Path]) -> dict[str, Any]:
         if preset != presets[0]:
             raise CheckpointError(f"cannot average {path} (preset {preset!r}) with {paths[0]} (preset {presets[0]!r}): "
                                   "all checkpoints must come from the same preset")
-        views = [(q["config"].get("env", {}).get("obs", {}).get("heightmap_floor", -1.5),
-                  q["config"].get("env", {}).get("obs", {}).get("heightmap_pit_value")) for q in (first, p)]
+        views = [(q["config_obj"].env.obs.heightmap_floor, q["config_obj"].env.obs.heightmap_pit_value)
+                 for q in (first, p)]
         if views[0] != views[1]:
             raise CheckpointError(f"cannot average {path} (maps' floor, pit value {views[1]}) with {paths[0]} "
                                   f"({views[0]}): their policies read different maps (env.obs.heightmap_floor, "
