@@ -55,6 +55,17 @@ def test_running_norm_matches_batch_statistics():
     assert torch.all(n.count == 1000)
 
 
+def test_running_norm_first_batch_equals_torch_statistics():
+    """One batch on a fresh normaliser gives torch's mean and biased variance (to float32 rounding), also for
+    a wide batch like the teacher's o_t + maps input, whose large mean makes a one-pass formula lose digits."""
+    torch.manual_seed(1)
+    x = torch.randn(1024, 1111) * torch.rand(1111) * 0.1 + torch.randn(1111) * 20
+    n = RunningNorm(1111, eps=0.0, clip=100.0)
+    n.update(x)
+    torch.testing.assert_close(n.mean, x.mean(0), atol=0, rtol=1e-6)
+    torch.testing.assert_close(n.var, x.double().var(0, unbiased=False).float(), atol=1e-7, rtol=1e-4)
+
+
 def test_running_norm_learns_inputs_added_by_a_warm_start_and_loads_a_shared_count():
     """Inputs with count 0 (added by a warm start) take their statistics from the data at once; the inherited
     ones keep their long history. An older state dict with one shared count still loads."""
