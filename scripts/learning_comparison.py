@@ -7,7 +7,8 @@ after another, and plot what they learned per env step.
 
 Every run is ``sparsewalk train BASE RUN_ARGS --train.run-dir DIR/<name> --train.max-iterations N`` (N whole
 PPO iterations reach the budget), so runs share the seed, the curriculum and the start. A run with a
-checkpoint resumes; a finished one is skipped. ``DIR/index.md`` and ``DIR/learning.png`` hold the commands and
+checkpoint resumes; a finished one is skipped. ``--only NAME`` trains that run alone (start one process per run
+to train them side by side, one thread each), and the plot then shows every run trained so far. ``DIR/index.md`` and ``DIR/learning.png`` hold the commands and
 the curves: episode reward, episode length, env steps/s, and the mean training level per terrain type (for
 terrain runs). ``--plot-only`` redraws from the run dirs. Pause other work while it runs if the env steps/s
 panel is to mean anything (the host has 2 cores).
@@ -135,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--base", default="", help="sparsewalk train arguments shared by every run")
     ap.add_argument("--run", action="append", default=[], help="NAME=ARGS: a variant and its extra arguments")
     ap.add_argument("--plot-only", action="store_true", help="redraw index.md and learning.png only")
+    ap.add_argument("--only", action="append", default=[], help="NAME: train only this run (repeatable)")
     a = ap.parse_args(argv)
     if a.budget <= 0:
         raise SystemExit(f"invalid --budget {a.budget}: allowed an integer > 0")
@@ -142,13 +144,16 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     base, runs = shlex.split(a.base), parse_runs(a.run)
     spec = {"budget": a.budget, "base": base, "runs": runs}
+    unknown = sorted(set(a.only) - set(runs))
+    if unknown:
+        raise SystemExit(f"invalid --only {', '.join(unknown)}: allowed a --run name ({', '.join(runs)})")
     meta = out / "comparison.json"
     if meta.exists() and json.loads(meta.read_text()) != spec:
         raise SystemExit(f"{meta} holds another comparison {json.loads(meta.read_text())}: use another --out")
     meta.write_text(json.dumps(spec, indent=2) + "\n")
     commands = {}
     for name, extra in runs.items():
-        if a.plot_only:
+        if a.plot_only or (a.only and name not in a.only):
             commands[name] = ["sparsewalk", "train", *base, *extra]
         else:
             commands[name] = train(out, name, base, extra, a.budget)
