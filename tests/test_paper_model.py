@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from sparsewalk.config import ConfigError, ModelConfig, get_preset
-from sparsewalk.models.paper import DepthCNN, MapEncoder, PaperPolicy, UNetRefine
+from sparsewalk.models.paper import DepthCNN, Fusion, MapEncoder, PaperPolicy, UNetRefine
 from sparsewalk.train.checkpoint import config_diff
 
 ABLATION_DIFFS = {
@@ -64,6 +64,35 @@ def test_table5_cnn_shapes():
 def make_policy(**kw):
     torch.manual_seed(0)
     return PaperPolicy(ModelConfig(kind="paper", **kw), 10, 713, (2, 58, 87))
+
+
+@pytest.mark.parametrize("tokens", [45, 1])
+def test_fusion_equals_the_textbook_attention_layer_then_pooling(tokens):
+    """Fusion pools the attention rows before the value product (a speed-up): outputs and every gradient equal
+    the plain pre-norm layer x + attn_out(SDPA(q, k, v)) pooled to [x_0, mean of x_1..], in float64."""
+    torch.manual_seed(0)
+    f = Fusion().double()
+    for prm in f.parameters():  # away from the zero-ish init, so that every term matters
+        prm.data.normal_(0.0, 0.3)
+
+    def textbook(z_prop, tok):
+        x = torch.cat([f.prop_token(z_prop)[:, None], tok], 1)
+        q, k, v = f.qkv(f.norm(x))[:, None].chunk(3, -1)
+        x = x + f.attn_out(torch.nn.functional.scaled_dot_product_attention(q, k, v)[:, 0])
+        pooled = torch.cat([x[:, 0], x[:, 1:].mean(1)], -1)
+        return f.out(torch.nn.functional.elu(f.mlp(pooled)))
+
+    results = []
+    for fn in (f, textbook):
+        torch.manual_seed(1)
+        z = torch.randn(64, 128, dtype=torch.float64, requires_grad=True)
+        tok = torch.randn(64, tokens, 64, dtype=torch.float64, requires_grad=True)
+        f.zero_grad()
+        y = fn(z, tok)
+        (y * torch.linspace(-1, 1, y.numel()).view_as(y)).sum().backward()
+        results.append([y.detach(), z.grad, tok.grad] + [prm.grad.clone() for prm in f.parameters()])
+    for a, b in zip(*results):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-10)
 
 
 def test_step_shapes_for_every_variant():

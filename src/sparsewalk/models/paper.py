@@ -54,8 +54,11 @@ class DepthCNN(nn.Module):
     def __init__(self, frames: int = 2, height: int = 58, width: int = 87) -> None:
         super().__init__()
         self.net = nn.Sequential(
-            nn.Conv2d(frames, 32, 7, 4, 3), nn.ELU(), nn.MaxPool2d(7, 4, 3),
-            nn.Conv2d(32, 64, 3, 2, 1), nn.ELU(), nn.Conv2d(64, 64, 3, 2, 1), nn.ELU(), nn.Flatten())
+            # the max-pool before the first ELU: ELU is increasing, so max-pool(ELU(x)) = ELU(max-pool(x)), and
+            # the ELU then runs on 1/14 of the values
+            nn.Conv2d(frames, 32, 7, 4, 3), nn.MaxPool2d(7, 4, 3), nn.ELU(inplace=True),
+            nn.Conv2d(32, 64, 3, 2, 1), nn.ELU(inplace=True), nn.Conv2d(64, 64, 3, 2, 1), nn.ELU(inplace=True),
+            nn.Flatten())
         h, w = height, width
         for k, s, p in ((7, 4, 3), (7, 4, 3), (3, 2, 1), (3, 2, 1)):
             h, w = conv_out(h, k, s, p), conv_out(w, k, s, p)
@@ -74,10 +77,10 @@ class UNetRefine(nn.Module):
         c = channels
 
         def block(i: int, o: int) -> nn.Sequential:
-            return nn.Sequential(nn.Conv2d(i, o, 3, 1, 1), nn.ELU())
+            return nn.Sequential(nn.Conv2d(i, o, 3, 1, 1), nn.ELU(inplace=True))
 
         self.enc = block(1, c)
-        self.down = nn.Sequential(nn.Conv2d(c, 2 * c, 3, 2, 1), nn.ELU())
+        self.down = nn.Sequential(nn.Conv2d(c, 2 * c, 3, 2, 1), nn.ELU(inplace=True))
         self.mid = block(2 * c, 2 * c)
         self.up = nn.ConvTranspose2d(2 * c, c, 3, 2, 1)
         self.dec = block(2 * c, c)
@@ -100,7 +103,7 @@ class Recurrent(nn.Module):
     def __init__(self, in_dim: int, gru: bool = True) -> None:
         super().__init__()
         self.gru = gru
-        self.cell = nn.GRUCell(in_dim, HIDDEN) if gru else nn.Sequential(nn.Linear(in_dim, HIDDEN), nn.ELU())
+        self.cell = nn.GRUCell(in_dim, HIDDEN) if gru else nn.Sequential(nn.Linear(in_dim, HIDDEN), nn.ELU(inplace=True))
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         y = self.cell(x, h) if self.gru else self.cell(x)
@@ -126,7 +129,7 @@ class TerrainReconstructor(nn.Module):
     def encode(self, features: torch.Tensor, z_prop: torch.Tensor, h: torch.Tensor):
         """One step of the memory: CNN(d) features (B, F) and z^prop (B, 128) -> (z^depth (B, 128), h')."""
         if self.use_prop:
-            features = torch.cat([nn.functional.elu(self.prop_mlp(z_prop)), features], -1)
+            features = torch.cat([nn.functional.elu(self.prop_mlp(z_prop), inplace=True), features], -1)
         return self.memory(features, h)
 
     def decode(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -161,8 +164,8 @@ class MapEncoder(nn.Module):
 
     def __init__(self, positions: bool = True) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(1, 32, 7, 2, 3), nn.ELU(), nn.MaxPool2d(3, 1, 1),
-                                 nn.Conv2d(32, 64, 3, 2, 1), nn.ELU())
+        self.net = nn.Sequential(nn.Conv2d(1, 32, 7, 2, 3), nn.ELU(inplace=True), nn.MaxPool2d(3, 1, 1),
+                                 nn.Conv2d(32, 64, 3, 2, 1), nn.ELU(inplace=True))
         self.to(memory_format=torch.channels_last)
         n = conv_out(conv_out(BODY_SHAPE[0], 7, 2, 3), 3, 2, 1) * conv_out(conv_out(BODY_SHAPE[1], 7, 2, 3), 3, 2, 1)
         self.pos = nn.Parameter(torch.zeros(n, TOKEN)) if positions else None
@@ -194,12 +197,31 @@ class Fusion(nn.Module):
         self.out = nn.Linear(256, HIDDEN)
 
     def forward(self, z_prop: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([self.prop_token(z_prop)[:, None], tokens], 1)
-        # single-head scaled dot-product attention (1.5x faster on CPU than nn.MultiheadAttention here)
-        q, k, v = self.qkv(self.norm(x))[:, None].chunk(3, -1)
-        x = x + self.attn_out(nn.functional.scaled_dot_product_attention(q, k, v)[:, 0])
-        pooled = torch.cat([x[:, 0], x[:, 1:].mean(1)], -1)
-        return self.out(nn.functional.elu(self.mlp(pooled)))
+        p = self.prop_token(z_prop)[:, None]
+        x = torch.cat([p, tokens], 1)  # (B, N, 64), the proprioception token first
+        n, d = x.shape[1:]
+        xn = self.norm(x)
+        # single head; q, k, v as three products of qkv's rows (no (B, N, 192) output to split, nor its gradient to
+        # concatenate), the 1/sqrt(d) scale folded into q's
+        w, b, s = self.qkv.weight, self.qkv.bias, d ** -0.5
+        q = nn.functional.linear(xn, w[:d] * s, b[:d] * s)
+        k = nn.functional.linear(xn, w[d:2 * d], b[d:2 * d])
+        v = nn.functional.linear(xn, w[2 * d:], b[2 * d:])
+        att = torch.softmax(torch.bmm(q, k.transpose(1, 2)), -1)  # (B, N, N)
+        # The layer is x + attn_out(att v), pooled to [row 0, mean of rows 1..N-1]. The pooling is linear, so it is
+        # applied to att's rows first: v and attn_out then see 2 rows per sample, not N (the same maths; forward +
+        # backward of the campaign's minibatch of 6,144 samples 1.27 -> 0.88 s on the 2-core host, docs/model.md)
+        pooled = torch.cat([p, tokens.mean(1, keepdim=True)], 1) + self.attn_out(
+            torch.bmm(torch.matmul(_pool_rows(n, att), att), v))
+        return self.out(nn.functional.elu(self.mlp(pooled.flatten(1)), inplace=True))
+
+
+def _pool_rows(n: int, like: torch.Tensor) -> torch.Tensor:
+    """(2, n): row 0 picks token 0, row 1 averages tokens 1..n-1."""
+    pool = torch.zeros(2, n, dtype=like.dtype, device=like.device)
+    pool[0, 0] = 1.0
+    pool[1, 1:] = 1.0 / (n - 1)
+    return pool
 
 
 class IEEstimator(nn.Module):
@@ -229,7 +251,7 @@ class IEEstimator(nn.Module):
 
     def encode_prop(self, history: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """history (B, H1*45), h (B, 128) -> z^prop (B, 128), h'."""
-        return self.prop_gru(nn.functional.elu(self.prop_mlp(history)), h)
+        return self.prop_gru(nn.functional.elu(self.prop_mlp(history), inplace=True), h)
 
     def estimate(self, z_prop: torch.Tensor, hmap: torch.Tensor | None, extra: torch.Tensor | None = None,
                  sample: bool = False, gen: torch.Generator | None = None,
@@ -257,10 +279,11 @@ def _unroll(cell: Recurrent, x: torch.Tensor, h: torch.Tensor, keep: torch.Tenso
     """``cell`` over inputs x (T, B, in) from state h (B, 128): outputs (T, B, 128) and the last state, the state
     multiplied by ``keep`` (T, B, 1) after every step (0 where an episode ended)."""
     ys = []
-    for t in range(x.shape[0]):
-        y, h = cell(x[t], h)
+    # unbind, not x[t]: the gradient of T selects is T zero-filled (T, B, in) tensors summed, of one unbind a stack
+    for xt, kt in zip(x.unbind(0), keep.unbind(0)):
+        y, h = cell(xt, h)
         ys.append(y)
-        h = h * keep[t]
+        h = h * kt
     return torch.stack(ys), h
 
 
@@ -382,7 +405,7 @@ class PaperPolicy(nn.Module):
         the last state); the MLP batched over T x B, the GRU step by step with the state times ``keep``."""
         T, B = history.shape[:2]
         x = self.prop_norm(history.reshape(T * B, -1))
-        pre = nn.functional.elu(self.estimator.prop_mlp(x)).view(T, B, -1)
+        pre = nn.functional.elu(self.estimator.prop_mlp(x), inplace=True).view(T, B, -1)
         z_prop, h_prop = _unroll(self.estimator.prop_gru, pre, h_prop, keep)
         return x.view(T, B, -1), z_prop, h_prop
 
@@ -394,7 +417,7 @@ class PaperPolicy(nn.Module):
         feats = depth_features
         if self.trcr is not None and self.trcr.use_prop:
             T, B = z_prop.shape[:2]
-            z = nn.functional.elu(self.trcr.prop_mlp(z_prop.reshape(T * B, -1))).view(T, B, -1)
+            z = nn.functional.elu(self.trcr.prop_mlp(z_prop.reshape(T * B, -1)), inplace=True).view(T, B, -1)
             feats = torch.cat([z, feats], -1)
         return _unroll(mem.memory, feats, h, keep)
 
