@@ -9,11 +9,12 @@ from sparsewalk.algo.normalizer import RunningNorm
 
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
-    """Linear-ELU stack: in_dim -> hidden... -> out_dim (no activation on the output)."""
+    """Linear-ELU stack: in_dim -> hidden... -> out_dim (no activation on the output). The ELUs work in place on
+    their Linear's fresh output (the same values and gradients, one allocation fewer per layer)."""
     layers: list[nn.Module] = []
     d = in_dim
     for h in hidden:
-        layers += [nn.Linear(d, h), nn.ELU()]
+        layers += [nn.Linear(d, h), nn.ELU(inplace=True)]
         d = h
     layers.append(nn.Linear(d, out_dim))
     return nn.Sequential(*layers)
@@ -31,7 +32,7 @@ class MapEncodedMLP(nn.Module):
             raise ValueError(f"a map encoder needs 0 < map_dim < in_dim and at least one size, got map_dim "
                              f"{map_dim}, in_dim {in_dim}, encoder {encoder}")
         self.map_dim = map_dim
-        self.encoder = nn.Sequential(mlp(map_dim, encoder[:-1], encoder[-1]), nn.ELU())
+        self.encoder = nn.Sequential(mlp(map_dim, encoder[:-1], encoder[-1]), nn.ELU(inplace=True))
         self.head = mlp(in_dim - map_dim + encoder[-1], hidden, out_dim)
         self.in_features = in_dim
 

@@ -159,8 +159,9 @@ class PaperPPO(PPO):
         cnn = pol.trcr.cnn if pol.trcr is not None else pol.depth_gru.cnn
         new = st.new_frame[:, envs]
         new[0] = True
-        idx = new.reshape(-1).nonzero().squeeze(-1)
-        f = cnn(st.depth[:, envs].reshape(-1, *st.depth.shape[2:])[idx].float())
+        t_new, b_new = new.nonzero(as_tuple=True)  # row-major: the order of the flat (T x B) positions
+        f = cnn(st.depth[t_new, envs[b_new]].float())  # only the new frames are gathered from the storage
+        idx = t_new * new.shape[1] + b_new
         T, B = new.shape
         pos = torch.arange(T * B).view(T, B)
         last = torch.where(new, pos, torch.zeros_like(pos)).cummax(0).values  # last new frame at or before t
