@@ -8,9 +8,9 @@ after another, and plot what they learned per env step.
 Every run is ``sparsewalk train BASE RUN_ARGS --train.run-dir DIR/<name> --train.max-iterations N`` (N whole
 PPO iterations reach the budget), so runs share the seed, the curriculum and the start. A run with a
 checkpoint resumes; a finished one is skipped. ``--only NAME`` trains that run alone (start one process per run
-to train them side by side, one thread each), and the plot then shows every run trained so far. ``DIR/index.md`` and ``DIR/learning.png`` hold the commands and
-the curves: episode reward, episode length, env steps/s, and the mean training level per terrain type (for
-terrain runs). ``--plot-only`` redraws from the run dirs. Pause other work while it runs if the env steps/s
+to train them side by side, one thread each), and the plot then shows every run trained so far.
+``DIR/index.md`` and ``DIR/learning.png`` hold the commands and the curves: episode reward, episode length, env
+steps/s, and the mean training level per terrain type (for terrain runs). ``--plot-only`` redraws from the run dirs. Pause other work while it runs if the env steps/s
 panel is to mean anything (the host has 2 cores).
 """
 

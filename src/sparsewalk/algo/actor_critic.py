@@ -10,7 +10,8 @@ from sparsewalk.algo.normalizer import RunningNorm
 
 def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> nn.Sequential:
     """Linear-ELU stack: in_dim -> hidden... -> out_dim (no activation on the output). The ELUs work in place on
-    their Linear's fresh output (the same values and gradients, one allocation fewer per layer)."""
+    their Linear's fresh output: the same values, one allocation fewer per layer; torch then takes the gradient
+    from the output, which can differ from the out-of-place one in the last bit."""
     layers: list[nn.Module] = []
     d = in_dim
     for h in hidden:

@@ -159,10 +159,10 @@ class PaperPPO(PPO):
         cnn = pol.trcr.cnn if pol.trcr is not None else pol.depth_gru.cnn
         new = st.new_frame[:, envs]
         new[0] = True
+        T, B = new.shape
         t_new, b_new = new.nonzero(as_tuple=True)  # row-major: the order of the flat (T x B) positions
         f = cnn(st.depth[t_new, envs[b_new]].float())  # only the new frames are gathered from the storage
-        idx = t_new * new.shape[1] + b_new
-        T, B = new.shape
+        idx = t_new * B + b_new
         pos = torch.arange(T * B).view(T, B)
         last = torch.where(new, pos, torch.zeros_like(pos)).cummax(0).values  # last new frame at or before t
         rank = torch.full((T * B,), -1, dtype=torch.long)

@@ -103,7 +103,8 @@ class Recurrent(nn.Module):
     def __init__(self, in_dim: int, gru: bool = True) -> None:
         super().__init__()
         self.gru = gru
-        self.cell = nn.GRUCell(in_dim, HIDDEN) if gru else nn.Sequential(nn.Linear(in_dim, HIDDEN), nn.ELU(inplace=True))
+        self.cell = (nn.GRUCell(in_dim, HIDDEN) if gru
+                     else nn.Sequential(nn.Linear(in_dim, HIDDEN), nn.ELU(inplace=True)))
 
     def forward(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         y = self.cell(x, h) if self.gru else self.cell(x)
