@@ -25,6 +25,9 @@ import sys
 from pathlib import Path
 
 SPARSE = ("stepping_stones_low", "stepping_stones_high", "balance_beams", "stepping_beams", "gaps")
+LOSSES = (("loss/action_mse", "action-matching MSE"), ("loss/refined_l1", "reconstruction: refined L1"),
+          ("loss/rough_mse", "reconstruction: rough MSE"))
+"""The paper model's losses, plotted (log scale) and tabled when the runs log them (the student's distillation)."""
 
 
 def parse_runs(items: list[str]) -> dict[str, list[str]]:
@@ -86,6 +89,8 @@ def plot(out: Path, names: list[str], commands: dict[str, list[str]], budget: in
     types = [t for t in SPARSE if any(f"terrain/level_{t}" in m for r in runs.values() for m in r)]
     panels = [("episode/reward", "episode reward"), ("episode/length", "episode length [steps]"),
               ("perf/env_steps_per_s", "env steps/s")] + [(f"terrain/level_{t}", f"level: {t}") for t in types]
+    losses = [(k, t) for k, t in LOSSES if any(k in m for r in runs.values() for m in r)]
+    panels += losses
     cols = 4
     rows = math.ceil(len(panels) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.0 * rows), squeeze=False)
@@ -96,6 +101,8 @@ def plot(out: Path, names: list[str], commands: dict[str, list[str]], budget: in
             if pts:
                 ax.plot([p[0] for p in pts], _smooth([p[1] for p in pts]), color=f"C{k}", label=n)
         ax.set_title(title, fontsize=9)
+        if key.startswith("loss/"):
+            ax.set_yscale("log")
         ax.set_xlabel("env steps [M]", fontsize=8)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(panels):]:
@@ -114,15 +121,17 @@ def plot(out: Path, names: list[str], commands: dict[str, list[str]], budget: in
 
     md = [f"# Learning comparison ({budget:,} env steps per run)", "", "![curves](learning.png)", "",
           "| run | command | iterations | env steps | reward (last 20 it.) | episode length (last 20 it.) | "
-          "median env steps/s | " + " | ".join(f"level {t} (last 20 it.)" for t in types) + " |",
-          "| --- " * (7 + len(types)) + "|"]
+          "median env steps/s | " + " | ".join(f"level {t} (last 20 it.)" for t in types)
+          + "".join(f" | {t} (last 20 it.)" for _, t in losses) + " |",
+          "| --- " * (7 + len(types) + len(losses)) + "|"]
     for n, ms in runs.items():
         sps = sorted(m["perf/env_steps_per_s"] for m in ms if "perf/env_steps_per_s" in m)
         med = sps[len(sps) // 2] if sps else float("nan")
         cmd = " ".join(shlex.quote(c) for c in commands.get(n, []))
         md.append(f"| {n} | `{cmd}` | {ms[-1]['iteration'] if ms else 0} | {ms[-1]['env_steps'] if ms else 0:,} | "
                   f"{tail(ms, 'episode/reward'):.2f} | {tail(ms, 'episode/length'):.0f} | {med:.0f} | "
-                  + " | ".join(f"{tail(ms, f'terrain/level_{t}'):.2f}" for t in types) + " |")
+                  + " | ".join(f"{tail(ms, f'terrain/level_{t}'):.2f}" for t in types)
+                  + "".join(f" | {tail(ms, k):.4f}" for k, _ in losses) + " |")
     md.append("")
     index = out / "index.md"
     index.write_text("\n".join(md))

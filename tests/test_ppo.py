@@ -185,3 +185,17 @@ def test_the_adam_step_keeps_its_step_counts_on_the_host_whatever_the_default_de
         ppo._step(loss)
     assert all(st["step"].device.type == "cpu" and float(st["step"]) == 1.0 for st in ppo.optimizer.state.values())
     assert not torch.equal(net.weight, before)
+
+
+def test_rollout_minibatches_with_a_sample_share_use_a_fresh_subset_each_epoch():
+    from sparsewalk.algo.storage import RolloutStorage
+
+    st = RolloutStorage(4, 6, 3, 2, 1)
+    st.actor_obs[:] = torch.arange(24, dtype=torch.float32).view(4, 6, 1)  # each sample names itself
+    g = torch.Generator().manual_seed(0)
+    full = [mb["actor_obs"][:, 0].long().tolist() for mb in st.minibatches(2, 1, g)]
+    assert sorted(full[0] + full[1]) == list(range(24))
+    half = [mb["actor_obs"][:, 0].long().tolist() for mb in st.minibatches(2, 2, g, share=0.5)]
+    assert [len(b) for b in half] == [6, 6, 6, 6]
+    first, second = half[0] + half[1], half[2] + half[3]
+    assert len(set(first)) == 12 and len(set(second)) == 12 and set(first) != set(second)

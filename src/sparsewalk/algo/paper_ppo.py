@@ -18,7 +18,7 @@ from collections import deque
 import torch
 
 from sparsewalk.algo.ppo import PPO, ppo_loss
-from sparsewalk.algo.storage import StepBuffers
+from sparsewalk.algo.storage import StepBuffers, subset_size
 from sparsewalk.config import ModelConfig, PPOConfig
 from sparsewalk.env.observations import PRIVILEGED_DIM, PROPRIO_DIM
 from sparsewalk.models.paper import HB, PaperPolicy
@@ -256,7 +256,7 @@ class PaperPPO(PPO):
         cfg = self.cfg
         sums: dict[str, float] = {}
         counts: dict[str, int] = {}
-        per = max(1, st.N // cfg.minibatches)
+        per = max(1, subset_size(st.N, cfg.sample_share) // cfg.minibatches)  # envs per minibatch
         joint = self.model.joint_minibatches or cfg.epochs * cfg.minibatches
 
         def log(L: dict[str, torch.Tensor], skip: tuple[str, ...] = ()) -> None:

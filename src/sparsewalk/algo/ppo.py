@@ -68,7 +68,7 @@ class PPO:
         cfg = self.cfg
         stats = {"loss/surrogate": 0.0, "loss/value": 0.0, "loss/entropy": 0.0, "ppo/kl": 0.0}
         n = 0
-        for mb in storage.minibatches(cfg.minibatches, cfg.epochs, gen):
+        for mb in storage.minibatches(cfg.minibatches, cfg.epochs, gen, cfg.sample_share):
             adv = mb["advantages"]
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
             dist = self.policy.distribution(mb["actor_obs"])

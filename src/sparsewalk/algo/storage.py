@@ -38,10 +38,11 @@ class RolloutStorage(StepBuffers):
         self.step = 0
         self.num_steps = T
 
-    def minibatches(self, num_minibatches: int, epochs: int, gen: torch.Generator):
-        """Yield flat (B, ...) minibatch dicts, a fresh permutation per epoch."""
+    def minibatches(self, num_minibatches: int, epochs: int, gen: torch.Generator, share: float = 1.0):
+        """Yield flat (B, ...) minibatch dicts, a fresh permutation per epoch; ``share`` < 1 uses only that share
+        of the samples in each epoch (the permutation's first ones)."""
         total = self.num_steps * self.actor_obs.shape[1]
-        size = total // num_minibatches
+        size = max(1, subset_size(total, share) // num_minibatches)
         flat = {
             k: getattr(self, k).reshape(total, *getattr(self, k).shape[2:])
             for k in ("actor_obs", "critic_obs", "actions", "log_probs", "mu", "sigma", "values", "advantages",
@@ -52,3 +53,8 @@ class RolloutStorage(StepBuffers):
             for i in range(num_minibatches):
                 idx = perm[i * size : (i + 1) * size]
                 yield {k: v[idx] for k, v in flat.items()}
+
+
+def subset_size(n: int, share: float) -> int:
+    """How many of ``n`` samples (or envs) an epoch with ``PPOConfig.sample_share`` = ``share`` uses: all for 1."""
+    return n if share >= 1 else max(1, round(n * share))

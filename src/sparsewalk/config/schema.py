@@ -652,6 +652,10 @@ class PPOConfig:
     """Passes over each rollout."""
     minibatches: int = 4
     """Minibatches per epoch."""
+    sample_share: float = 1.0
+    """Share of each rollout an epoch uses, split into ``minibatches``: a fresh random subset of its samples (the
+    paper model: of its envs, each replayed over all T steps) per epoch. 1 (the default, rsl_rl's and the paper's)
+    uses them all; 0.5 halves the update's work, at half the samples per Adam step (docs/model.md)."""
     clip: float = 0.2
     """PPO ratio clip."""
     value_clip: bool = True
@@ -687,6 +691,8 @@ class PPOConfig:
         _positive(self, "init_noise_std", "num_steps", "epochs", "minibatches", "clip", "learning_rate",
                   "desired_kl", "max_grad_norm")
         _non_negative(self, "value_coef", "entropy_coef")
+        _check(isinstance(self.sample_share, (int, float)) and 0 < self.sample_share <= 1, "PPOConfig.sample_share",
+               self.sample_share, "a share in (0, 1]")
         _check(0 < self.gamma <= 1, "PPOConfig.gamma", self.gamma, "0 < gamma <= 1")
         _check(0 <= self.lam <= 1, "PPOConfig.lam", self.lam, "0 <= lam <= 1")
         _check(all(isinstance(h, int) and h > 0 for h in self.actor_hidden + self.critic_hidden),
@@ -759,9 +765,9 @@ class ModelConfig:
 
 
 RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "env.obs.heightmap_floor",
-                     "env.obs.heightmap_pit_value", "ppo.epochs",
-                     "ppo.minibatches", "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl",
-                     "ppo.max_grad_norm", "train.teacher_mix", "train.teacher_mix_iterations")
+                     "env.obs.heightmap_pit_value", "ppo.epochs", "ppo.minibatches", "ppo.sample_share",
+                     "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl", "ppo.max_grad_norm",
+                     "train.teacher_mix", "train.teacher_mix_iterations")
 """What ``--train.resume-changes`` may name: settings read afresh at every step or update. A new
 ``env.curriculum.variants`` builds the terrain pool anew with that many tiles per cell: every env's episode
 restarts on one of them, and the curriculum (each env's level on each type, the failure counts) carries over

@@ -22,6 +22,7 @@ from pathlib import Path
 import torch
 
 import sparsewalk
+from sparsewalk.config import ConfigError
 from sparsewalk.integrations import IntegrationUnavailable
 
 SUPPORTED = ">=6.1,<7"
@@ -188,6 +189,9 @@ class SparsewalkMLPModel(MLPModel):
 def runner_config(cfg: Config) -> dict:
     """rsl_rl's ``OnPolicyRunner`` config for our PPO fields (the table in docs/rsl_rl.md)."""
     p = cfg.ppo
+    if p.sample_share != 1:
+        raise ConfigError(f"invalid value ppo.sample_share={p.sample_share} for the rsl_rl runner: rsl_rl's PPO uses "
+                          "every sample of a rollout; allowed: 1 (or train with sparsewalk's own PPO)")
     model = {"class_name": MODEL, "activation": "elu", "obs_normalization": p.normalize_obs}
     return {
         "num_steps_per_env": p.num_steps,
