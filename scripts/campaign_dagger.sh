@@ -5,13 +5,12 @@
 #   SEED    tile seed of the new recording (required: one per round, never reused)
 #   STUDENT the student to start from and to drive (default: the newest ~/campaign/pretrain/student_r*.pt, else
 #           checkpoints/campaign/student/policy.pt)
-#   TEACHER the labeller (default checkpoints/hmap_gt/policy.pt, the campaign teacher at iteration 228, which
-#           rounds 1-5 and 7 used; round 6 tried the campaign's iteration 1309 and fell from 0.70 to 0.42 mean
-#           success, docs/model.md; in session 25 one epoch of the session-24 campaign teacher's labels took the
-#           published student from 0.825 to 0.728; in session 27 four epochs of session 26's campaign teacher's
+#   TEACHER the labeller (default checkpoints/hmap_gt_s19/policy.pt, session 19's hmap_gt: the campaign teacher at
+#           iteration 228, which rounds 1-5 and 7 used; round 6 tried the campaign's iteration 1309 and fell from 0.70
+#           to 0.42 mean success, docs/model.md; in session 25 one epoch of the session-24 campaign teacher's labels
+#           took the published student from 0.825 to 0.728; in session 27 four epochs of session 26's campaign teacher's
 #           labels, unaveraged, took it to 0.345 on the seed-2 tiles, 0.05 on low stones level 1 even with the
-#           ground-truth map). Every recording trained on is relabelled by it (--relabel),
-#           whichever teacher recorded it.
+#           ground-truth map). Every recording trained on is relabelled by it (--relabel), whichever teacher recorded it.
 #   SHARE   share of the steps the student drives (default 0.9)
 #   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core); 0: record
 #           only (rounds in parallel on both cores, then one training run over them all)
@@ -31,7 +30,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 : "${SEED:?set SEED, the tile seed of the new recording}"
 DIR=${DIR:-$HOME/campaign/pretrain}
-TEACHER=${TEACHER:-checkpoints/hmap_gt/policy.pt}
+TEACHER=${TEACHER:-checkpoints/hmap_gt_s19/policy.pt}
 SHARE=${SHARE:-0.9} EPOCHS=${EPOCHS:-8} KEEP=${KEEP:-3} THREADS=${THREADS:-1}
 export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 mkdir -p "$DIR"

@@ -20,7 +20,8 @@ WARM=${WARM:-checkpoints/campaign/student/policy.pt}
 # The labeller. Since session 29 the campaign teacher reads every pit at one depth (env.obs.heightmap_floor -0.42,
 # heightmap_pit_value -1.0), and a distillation refuses a teacher whose maps read otherwise than the student's:
 # pass the same view (--env.obs.heightmap-floor -0.42 --env.obs.heightmap-pit-value -1.0, which also makes the
-# T-RCr's target show every pit at -1.0), or TEACHER=checkpoints/hmap_gt/policy.pt (exact maps)
+# T-RCr's target show every pit at -1.0), or TEACHER=checkpoints/hmap_gt_s19/policy.pt (exact maps; the published
+# student's labeller)
 TEACHER=${TEACHER:-checkpoints/campaign/teacher/policy.pt}
 RECIPE=(--preset proposed_campaign --train.teacher "$TEACHER" --ppo.epochs 1
         --env.curriculum.progress-end 1 --env.curriculum.revisit 0.35 --env.curriculum.revisit-focus 0.75

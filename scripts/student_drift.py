@@ -3,7 +3,7 @@ and once with the teacher driving, printing every ``--every`` steps the MSE betw
 action means at the same observation, the robots' mean progress past the sparse start, and the robots whose
 episode ended (a fall, or the time limit).
 
-    python scripts/student_drift.py --student S.pt --teacher checkpoints/hmap_gt/policy.pt --terrain gaps --level 2
+    python scripts/student_drift.py --student S.pt --teacher checkpoints/hmap_gt_s19/policy.pt --terrain gaps --level 2
 
 Behaviour cloning that is good on the teacher's states and bad on the student's own is covariate shift: record
 with the student driving (`sparsewalk pretrain --driver S.pt --driver-share P`, DAgger; docs/model.md).
@@ -50,7 +50,7 @@ def rollout(student, teacher, cfg, terrain: str, level: int, robots: int, steps:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--student", required=True)
-    p.add_argument("--teacher", default="checkpoints/hmap_gt/policy.pt")
+    p.add_argument("--teacher", default="checkpoints/hmap_gt_s19/policy.pt")
     p.add_argument("--terrain", default="gaps")
     p.add_argument("--level", type=int, default=2)
     p.add_argument("--robots", type=int, default=10)

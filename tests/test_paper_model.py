@@ -644,3 +644,65 @@ def test_resume_onto_another_tile_pool_restarts_the_recurrent_states_and_keeps_a
     stats = b.train_iteration()
     assert math.isfinite(stats["loss/refined_l1"])
     b.env.close()
+
+
+def test_sample_share_replays_a_fresh_random_subset_of_the_envs_each_epoch():
+    """ppo.sample_share = 0.5: every epoch replays half of the rollout's envs, split into the minibatches, no env
+    twice within an epoch, and a new half in the next; 1 (the default) replays every env once per epoch."""
+    import dataclasses
+
+    from sparsewalk.algo.paper_ppo import PaperPPO
+
+    pol = make_policy()
+    T, N = 3, 8
+    st = _storage(T, N, torch.zeros(T, N))
+    g = torch.Generator().manual_seed(3)
+    st.actions, st.mu = torch.randn(T, N, 12, generator=g), torch.randn(T, N, 12, generator=g)
+    st.sigma = torch.ones(T, N, 12)
+    st.log_probs = torch.randn(T, N, generator=g)
+    st.values, st.returns, st.advantages = (torch.randn(T, N, generator=g) for _ in range(3))
+    st.next_valid = torch.ones(T, N)
+    for share, per in ((1.0, 4), (0.5, 2)):
+        cfg = dataclasses.replace(get_preset("proposed").ppo, epochs=3, minibatches=2, sample_share=share)
+        ppo = PaperPPO(pol, cfg, pol.cfg)
+        seen = []
+        fn = ppo.losses
+        ppo.losses = lambda s, envs, gen, _fn=fn: (seen.append(envs.tolist()), _fn(s, envs, gen))[1]
+        ppo._step = lambda total: None  # the envs replayed are the point here, not the step
+        ppo.update(st, torch.Generator().manual_seed(4))
+        assert len(seen) == 6 and all(len(e) == per for e in seen)
+        epochs = [seen[0] + seen[1], seen[2] + seen[3], seen[4] + seen[5]]
+        assert all(len(set(e)) == 2 * per for e in epochs)  # no env twice in an epoch
+        if share == 1.0:
+            assert all(sorted(e) == list(range(N)) for e in epochs)
+        else:
+            assert len({tuple(sorted(e)) for e in epochs}) > 1  # a fresh half each epoch
+
+
+def test_sample_share_is_validated_and_the_rsl_rl_runner_refuses_a_share():
+    from sparsewalk.config import ConfigError, PPOConfig
+
+    for bad in (0.0, -0.5, 1.5):
+        with pytest.raises(ConfigError, match=r"PPOConfig.sample_share=.*allowed a share in \(0, 1\]"):
+            PPOConfig(sample_share=bad)
+    from sparsewalk.integrations.rsl_rl import runner_config
+
+    cfg = get_preset("hmap_gt")
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, sample_share=0.5))
+    with pytest.raises(ConfigError, match="rsl_rl's PPO uses every sample"):
+        runner_config(cfg)
+
+
+def test_the_distillation_bench_gives_the_student_the_teachers_view_of_the_pits(tiny_paper, tmp_path):
+    from sparsewalk.cli import _with_teacher_map_view
+    from sparsewalk.train import checkpoint as ckpt
+
+    path, _ = _teacher_checkpoint(tiny_paper, tmp_path)
+    assert _with_teacher_map_view(tiny_paper, str(path)) is tiny_paper  # the same view: unchanged
+    payload = ckpt.load(path)
+    payload["config"]["env"]["obs"].update(heightmap_floor=-0.42, heightmap_pit_value=-1.0)
+    snapped = tmp_path / "snapped.pt"
+    ckpt.save(snapped, {k: v for k, v in payload.items() if k not in ("format", "config_obj")})
+    cfg = _with_teacher_map_view(tiny_paper, str(snapped))
+    assert (cfg.env.obs.heightmap_floor, cfg.env.obs.heightmap_pit_value) == (-0.42, -1.0)
+    assert cfg.env.obs.history == tiny_paper.env.obs.history and cfg.model == tiny_paper.model

@@ -284,6 +284,8 @@ class BenchTrainCommand:
     0 = all); None keeps the preset's."""
     epochs: int | None = None
     """PPO epochs per update (ppo.epochs); None keeps the preset's (5; the campaign trains with 3)."""
+    sample_share: float | None = None
+    """Share of each rollout an epoch uses (ppo.sample_share, e.g. 0.5); None keeps the preset's (1: all)."""
     map_encoder: tuple[int, ...] | None = None
     """MLP presets with heightmaps: the heightmap encoder's sizes (ppo.map_encoder, e.g. 128 64); None keeps
     the preset's (none)."""
@@ -888,6 +890,21 @@ def _export(argv: list[str]) -> int:
     return 0
 
 
+def _with_teacher_map_view(cfg, teacher: str):
+    """``cfg`` with the student's maps reading pits as the teacher's did (env.obs.heightmap_floor and
+    heightmap_pit_value, which a distillation requires equal; the campaign teacher's differ from the preset's)."""
+    from sparsewalk.eval.policy_io import load_policy
+
+    t = load_policy(teacher)[1].env.obs
+    o = cfg.env.obs
+    if (t.heightmap_floor, t.heightmap_pit_value) == (o.heightmap_floor, o.heightmap_pit_value):
+        return cfg
+    print(f"the student's maps read pits as the teacher's: env.obs.heightmap_floor {t.heightmap_floor}, "
+          f"heightmap_pit_value {t.heightmap_pit_value}", flush=True)
+    obs = dataclasses.replace(o, heightmap_floor=t.heightmap_floor, heightmap_pit_value=t.heightmap_pit_value)
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, obs=obs))
+
+
 def _bench_train(argv: list[str]) -> int:
     cmd = tyro.cli(BenchTrainCommand, args=argv, prog="sparsewalk bench train")
     if cmd.num_envs <= 0 or cmd.iterations <= 0:
@@ -904,6 +921,8 @@ def _bench_train(argv: list[str]) -> int:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, joint_minibatches=cmd.joint_minibatches))
     if cmd.epochs is not None:
         cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, epochs=cmd.epochs))
+    if cmd.sample_share is not None:
+        cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, sample_share=cmd.sample_share))
     if cmd.teacher:
         if cfg.model.kind != "paper":
             raise ConfigError(f"invalid --teacher for preset {cmd.preset!r}: distillation trains the paper's "
@@ -912,6 +931,7 @@ def _bench_train(argv: list[str]) -> int:
             raise ConfigError(f"invalid --teacher {cmd.teacher!r}: no such file (an hmap_gt policy.pt, e.g. "
                               "checkpoints/hmap_gt/policy.pt)")
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, teacher=cmd.teacher))
+        cfg = _with_teacher_map_view(cfg, cmd.teacher)
     if cmd.map_encoder is not None:
         if cfg.model.kind != "mlp" or not cfg.env.policy_heightmaps:
             raise ConfigError(f"invalid --map-encoder for preset {cmd.preset!r}: it encodes the heightmap inputs "
@@ -930,6 +950,7 @@ def _bench_train(argv: list[str]) -> int:
     joint = (f"; joint steps per update {cfg.model.joint_minibatches or cfg.ppo.epochs * cfg.ppo.minibatches} of "
              f"{cfg.ppo.epochs * cfg.ppo.minibatches}" if cfg.model.kind == "paper" else "")
     enc = f"; map encoder {list(cfg.ppo.map_encoder)}" if cfg.ppo.map_encoder else ""
+    enc += f"; sample share {cfg.ppo.sample_share:g}" if cfg.ppo.sample_share != 1 else ""
     enc += f"; distillation from {cmd.teacher}" if cmd.teacher else ""
     print(f"machine: {os.cpu_count()} cores; preset {cmd.preset}; num_envs {cmd.num_envs}; "
           f"{r['steps_per_iteration']} env steps per iteration; median of {r['iterations']} iterations{joint}; "
