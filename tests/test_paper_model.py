@@ -160,6 +160,19 @@ def test_recurrent_state_resets_at_episode_ends_in_the_replay():
         assert not torch.allclose(full[k][3:, 1], fresh[k][:, 1], atol=1e-4)  # env 1 kept its memory
 
 
+def _rollout(T: int, N: int, seed: int):
+    """A (T, N) sequence storage with no episode ends and random PPO fields (actions, log-probs, values, returns,
+    advantages), and the generator that drew them."""
+    st = _storage(T, N, torch.zeros(T, N))
+    g = torch.Generator().manual_seed(seed)
+    st.actions, st.mu = torch.randn(T, N, 12, generator=g), torch.randn(T, N, 12, generator=g)
+    st.sigma = torch.ones(T, N, 12)
+    st.log_probs = torch.randn(T, N, generator=g)
+    st.values, st.returns, st.advantages = (torch.randn(T, N, generator=g) for _ in range(3))
+    st.next_valid = torch.ones(T, N)
+    return st, g
+
+
 def test_joint_minibatches_limits_the_full_replays_and_the_rest_is_ppo_on_recorded_actor_inputs():
     """model.joint_minibatches = 1: one minibatch takes the joint step on every loss, the others a PPO step on
     the actor inputs the rollout recorded; on the same parameters both give the same PPO terms."""
@@ -169,13 +182,7 @@ def test_joint_minibatches_limits_the_full_replays_and_the_rest_is_ppo_on_record
 
     pol = make_policy()
     T, N = 4, 4
-    st = _storage(T, N, torch.zeros(T, N))
-    g = torch.Generator().manual_seed(2)
-    st.actions, st.mu = torch.randn(T, N, 12, generator=g), torch.randn(T, N, 12, generator=g)
-    st.sigma = torch.ones(T, N, 12)
-    st.log_probs = torch.randn(T, N, generator=g)
-    st.values, st.returns, st.advantages = (torch.randn(T, N, generator=g) for _ in range(3))
-    st.next_valid = torch.ones(T, N)
+    st, g = _rollout(T, N, seed=2)
     ppo_cfg = dataclasses.replace(get_preset("proposed").ppo, epochs=2, minibatches=2)
     ppo = PaperPPO(pol, ppo_cfg, dataclasses.replace(pol.cfg, joint_minibatches=1))
     with torch.no_grad():
@@ -655,13 +662,7 @@ def test_sample_share_replays_a_fresh_random_subset_of_the_envs_each_epoch():
 
     pol = make_policy()
     T, N = 3, 8
-    st = _storage(T, N, torch.zeros(T, N))
-    g = torch.Generator().manual_seed(3)
-    st.actions, st.mu = torch.randn(T, N, 12, generator=g), torch.randn(T, N, 12, generator=g)
-    st.sigma = torch.ones(T, N, 12)
-    st.log_probs = torch.randn(T, N, generator=g)
-    st.values, st.returns, st.advantages = (torch.randn(T, N, generator=g) for _ in range(3))
-    st.next_valid = torch.ones(T, N)
+    st, _ = _rollout(T, N, seed=3)
     for share, per in ((1.0, 4), (0.5, 2)):
         cfg = dataclasses.replace(get_preset("proposed").ppo, epochs=3, minibatches=2, sample_share=share)
         ppo = PaperPPO(pol, cfg, pol.cfg)
