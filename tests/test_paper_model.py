@@ -434,6 +434,41 @@ def test_eval_of_a_paper_checkpoint_reports_mae(tiny_paper, capsys):
     # the signed error on footholds cannot exceed the mean absolute error in size
     assert abs(row["bias_foothold_cm"]) <= max(per) + 1e-6
     assert "Reconstruction bias" in open(f"{tiny_paper.train.run_dir}/cr.md").read()
+    assert "mae_exact_cm" not in row  # exact maps: the one MAE is against the terrain already
+
+
+def test_eval_of_a_student_on_a_pit_view_also_scores_its_map_against_the_exact_terrain(tiny_paper, tmp_path):
+    """A student whose maps show every pit at -1.0 is scored against those maps (mae_cm) and against the terrain's
+    own heights (mae_exact_cm, the paper's Table 2); the exact sampler reads every pit at its depth."""
+    import json
+
+    from sparsewalk.cli import main
+    from types import SimpleNamespace
+
+    from sparsewalk.eval.crossing import _exact_view
+    from sparsewalk.train.trainer import make_trainer
+
+    e = tiny_paper.env
+    cfg = dataclasses.replace(tiny_paper, env=dataclasses.replace(
+        e, obs=dataclasses.replace(e.obs, heightmap_floor=-0.42, heightmap_pit_value=-1.0)),
+        train=dataclasses.replace(tiny_paper.train, run_dir=str(tmp_path / "pits")))
+    t = make_trainer(cfg, quiet=True)
+    exact = _exact_view(t.env)
+    s = t.env.state
+    view, true = t.env.sampler.body_map(t.env.tile, s.base_pos, s.rpy[:, 2]), exact.body_map(
+        t.env.tile, s.base_pos, s.rpy[:, 2])
+    assert exact.pit_value is None and exact.clip[0] == -1.5
+    pit = view == -1.0
+    assert pit.any() and (true[pit] < -0.42).all() and torch.equal(view[~pit], true[~pit])
+    assert _exact_view(SimpleNamespace(sampler=exact)) is None  # exact maps need no second sampler
+    t.save()
+    t.env.close()
+    out = tmp_path / "cr"
+    assert main(["eval", "--checkpoint", f"{cfg.train.run_dir}/policy.pt", "--terrain", "gaps", "--level", "0",
+                 "--robots", "4", "--tiles", "1", "--quiet", "--out", str(out)]) == 0
+    row = json.load(open(f"{out}.json"))["results"][0]
+    assert row["mae_exact_cm"] > 0 and row["mae_cm"] > 0 and row["mae_exact_cm"] != row["mae_cm"]
+    assert "(exact terrain" in open(f"{out}.md").read()
 
 
 def test_map_bias_splits_footholds_from_pits():

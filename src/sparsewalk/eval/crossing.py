@@ -10,7 +10,10 @@ nominal sensor model):
   robot succeeds or falls;
 - MAE (policies with a reconstructor): mean |H^refined - H^b| in cm over the steps of robots still crossing,
   overall and per tile; next to it, the signed error (bias) on foothold cells and on pit cells
-  (:func:`map_bias_sums`), which tells a map that is blurred toward the middle from one that is shifted.
+  (:func:`map_bias_sums`), which tells a map that is blurred toward the middle from one that is shifted. When
+  the maps show pits another way than the terrain (``env.obs.heightmap_floor`` / ``heightmap_pit_value``: a
+  student trained on the campaign teacher's view), ``mae_exact_cm`` is the same error against the exact H^b, every
+  pit at its depth, as the paper's Table 2 measures it.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from sparsewalk.algo.paper_ppo import targets_from_critic
 from sparsewalk.config import Config, TerrainConfig
 from sparsewalk.env import LocomotionEnv
 from sparsewalk.eval.matrix import report_paths
+from sparsewalk.sensors.heightmap import HEIGHT_CLIP, HeightSampler
 
 
 SUCCESS_DISTANCE = 6.0
@@ -113,6 +117,7 @@ def _cross(act, env: LocomotionEnv, desc: str, progress: bool) -> dict:
     violations = torch.zeros(n)
     mae_sum, mae_count = torch.zeros(n, dtype=torch.float64), torch.zeros(n, dtype=torch.float64)
     bias = {k: torch.zeros(n, dtype=torch.float64) for k in ("foothold_sum", "foothold_n", "pit_sum", "pit_n")}
+    exact, exact_sum = _exact_view(env), torch.zeros(n, dtype=torch.float64)
     for _ in tqdm(range(env.max_episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
         a = act(obs)
         recon = getattr(act, "last_map", None)
@@ -123,6 +128,10 @@ def _cross(act, env: LocomotionEnv, desc: str, progress: bool) -> dict:
             mae_count += live.double()
             for k, v in map_bias_sums(recon, hb).items():
                 bias[k] += torch.where(live, v.double(), torch.zeros((), dtype=torch.float64))
+            if exact is not None:  # the same error against the terrain's own heights, every pit at its depth
+                st = env.state  # the state the obs shows (robots still live have not been reset)
+                err = (recon - exact.body_map(env.tile, st.base_pos, st.rpy[:, 2])).abs().mean((1, 2))
+                exact_sum += torch.where(live, err, torch.zeros(())).double()
         res = env.step(a)
         s = env.state
         ended = res.terminated | res.truncated
@@ -145,7 +154,18 @@ def _cross(act, env: LocomotionEnv, desc: str, progress: bool) -> dict:
             break
     return {"pool": pool, "start": start, "end": end, "tile": tile_of_robot, "success": success, "fell": fell,
             "best": best, "touchdowns": touchdowns, "violations": violations, "mae_sum": mae_sum,
-            "mae_count": mae_count, "bias": bias, "episode_s": env.max_episode_steps * env.dt}
+            "mae_count": mae_count, "bias": bias, "episode_s": env.max_episode_steps * env.dt,
+            "mae_exact_sum": exact_sum if exact is not None else None}
+
+
+def _exact_view(env: LocomotionEnv) -> HeightSampler | None:
+    """A sampler of the exact H^b (every pit at its depth, clipped only at -1.5 m) when the env's maps show pits
+    another way (``env.obs.heightmap_floor`` / ``heightmap_pit_value``), else None: a student trained on such maps
+    is scored against them (MAE) and, as the paper's Table 2 is, against the terrain itself (``mae_exact_cm``)."""
+    s = getattr(env, "sampler", None)
+    if s is None or (s.pit_value is None and s.clip[0] <= HEIGHT_CLIP[0]):
+        return None
+    return HeightSampler(s.grids, s.floor, s.res, s.width)
 
 
 def _row(out: dict, m: torch.Tensor, terrain: str, level: int, vx: float, seed: int, ecfg: Config) -> dict:
@@ -176,6 +196,8 @@ def _row(out: dict, m: torch.Tensor, terrain: str, level: int, vx: float, seed: 
         "success_distance_m": float(length.mean()),
         "sparse_length_m": float((pool.sparse_end[tile_of_robot] - start).mean()), "per_tile": per_tile,
         **({"mae_cm": 100.0 * float(mae_sum.sum() / mae_count.sum())} if mae_count.sum() > 0 else {}),
+        **({"mae_exact_cm": 100.0 * float(out["mae_exact_sum"][m].sum() / mae_count.sum())}
+           if out.get("mae_exact_sum") is not None and mae_count.sum() > 0 else {}),
         **({f"bias_{c}_cm": 100.0 * float(bias[f"{c}_sum"] / bias[f"{c}_n"])
             for c in ("foothold", "pit") if bias[f"{c}_n"] > 0}),
     }
@@ -192,6 +214,8 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         mae = f"{r['mae_cm']:.2f}" if "mae_cm" in r else "—"
+        if "mae_exact_cm" in r:
+            mae += f" (exact terrain {r['mae_exact_cm']:.2f})"
         lines.append(f"| {r['terrain']} | {r['level']} | {r['robots']} | {r['tiles']} | {r['vx']:.2f} | "
                      f"{r.get('heading_gain', 0.0):g} | "
                      f"{r['success_rate']:.3f} | {r['traversal_rate']:.3f} ± {r['traversal_std']:.3f} | "
