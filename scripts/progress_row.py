@@ -6,8 +6,9 @@ Prints a Markdown row: iteration, env steps, training wall-clock, per type the l
 0-5 and the success at level 9, success on shallow (< 0.4 m) and deep (> 0.6 m) pits at levels 0-5, and the
 milestone reached (A: >= 0.8 at every level 0-5 of every type; B: >= 0.9 at level 9 of every type).
 A sweep of a policy with a reconstructor (its rows have ``mae_cm``) adds a column: the reconstruction MAE at
-level 5 and level 9, averaged over the types; the student's milestone A also needs it <= 6 cm at level 5 (B's
-bar, within 1.5x of the paper's Table 2 at level 9, is per type and left to its own table).
+level 5 and level 9, averaged over the types (against the exact terrain, ``mae_exact_cm``, when the sweep has
+it); the student's milestone A also needs it <= 6 cm at level 5 (B's bar, within 1.5x of the paper's Table 2 at
+level 9, is per type and left to its own table).
 """
 
 import json
@@ -28,7 +29,9 @@ def main() -> None:
     a = all(summ[t].get("min_0_5", 0) >= 0.8 for t in ORDER)
     mae = ""
     if rows and all("mae_cm" in r for r in rows):
-        at = {lv: [r["mae_cm"] for r in rows if r["level"] == lv] for lv in (5, 9)}
+        # against the terrain itself (Table 2's MAE) when the student's maps show pits another way
+        key = "mae_exact_cm" if all("mae_exact_cm" in r for r in rows) else "mae_cm"
+        at = {lv: [r[key] for r in rows if r["level"] == lv] for lv in (5, 9)}
         m5, m9 = (sum(v) / len(v) if v else float("nan") for v in (at[5], at[9]))
         mae = f" {m5:.2f} / {m9:.2f} cm |"
         a = a and m5 <= 6.0
