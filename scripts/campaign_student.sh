@@ -22,8 +22,8 @@ WARM=${WARM:-checkpoints/campaign/student31/policy.pt}
 # heightmap_pit_value -1.0, which also makes T-RCr's target show every pit at -1.0; for
 # TEACHER=checkpoints/hmap_gt_s19/policy.pt, the published student's labeller, the exact maps).
 TEACHER=${TEACHER:-checkpoints/hmap_gt/policy.pt}
-read -r FLOOR PIT < <(python -c 'import sys; from sparsewalk.eval.policy_io import load_policy
-o = load_policy(sys.argv[1])[1].env.obs; print(o.heightmap_floor, o.heightmap_pit_value)' "$TEACHER")
+read -r FLOOR PIT < <(python -c 'import sys; from sparsewalk.train.checkpoint import load
+o = load(sys.argv[1])["config_obj"].env.obs; print(o.heightmap_floor, o.heightmap_pit_value)' "$TEACHER")
 VIEW=(--env.obs.heightmap-floor "$FLOOR")
 if [ "$PIT" != None ]; then VIEW+=(--env.obs.heightmap-pit-value "$PIT"); fi
 # Half the envs replayed per epoch (--ppo.sample-share 0.5): 1.55x the env steps/s, 1-5 % higher losses at the same

@@ -893,9 +893,9 @@ def _export(argv: list[str]) -> int:
 def _with_teacher_map_view(cfg, teacher: str):
     """``cfg`` with the student's maps reading pits as the teacher's did (env.obs.heightmap_floor and
     heightmap_pit_value, which a distillation requires equal; the campaign teacher's differ from the preset's)."""
-    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.train.checkpoint import load
 
-    t = load_policy(teacher)[1].env.obs
+    t = load(teacher)["config_obj"].env.obs  # the config alone: the trainer builds the teacher itself
     o = cfg.env.obs
     if (t.heightmap_floor, t.heightmap_pit_value) == (o.heightmap_floor, o.heightmap_pit_value):
         return cfg

@@ -117,7 +117,8 @@ def _cross(act, env: LocomotionEnv, desc: str, progress: bool) -> dict:
     violations = torch.zeros(n)
     mae_sum, mae_count = torch.zeros(n, dtype=torch.float64), torch.zeros(n, dtype=torch.float64)
     bias = {k: torch.zeros(n, dtype=torch.float64) for k in ("foothold_sum", "foothold_n", "pit_sum", "pit_n")}
-    exact, exact_sum = _exact_view(env), torch.zeros(n, dtype=torch.float64)
+    exact = _exact_view(env)
+    exact_sum = None if exact is None else torch.zeros(n, dtype=torch.float64)
     for _ in tqdm(range(env.max_episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
         a = act(obs)
         recon = getattr(act, "last_map", None)
@@ -155,7 +156,7 @@ def _cross(act, env: LocomotionEnv, desc: str, progress: bool) -> dict:
     return {"pool": pool, "start": start, "end": end, "tile": tile_of_robot, "success": success, "fell": fell,
             "best": best, "touchdowns": touchdowns, "violations": violations, "mae_sum": mae_sum,
             "mae_count": mae_count, "bias": bias, "episode_s": env.max_episode_steps * env.dt,
-            "mae_exact_sum": exact_sum if exact is not None else None}
+            "mae_exact_sum": exact_sum}
 
 
 def _exact_view(env: LocomotionEnv) -> HeightSampler | None:
@@ -197,7 +198,7 @@ def _row(out: dict, m: torch.Tensor, terrain: str, level: int, vx: float, seed: 
         "sparse_length_m": float((pool.sparse_end[tile_of_robot] - start).mean()), "per_tile": per_tile,
         **({"mae_cm": 100.0 * float(mae_sum.sum() / mae_count.sum())} if mae_count.sum() > 0 else {}),
         **({"mae_exact_cm": 100.0 * float(out["mae_exact_sum"][m].sum() / mae_count.sum())}
-           if out.get("mae_exact_sum") is not None and mae_count.sum() > 0 else {}),
+           if out["mae_exact_sum"] is not None and mae_count.sum() > 0 else {}),
         **({f"bias_{c}_cm": 100.0 * float(bias[f"{c}_sum"] / bias[f"{c}_n"])
             for c in ("foothold", "pit") if bias[f"{c}_n"] > 0}),
     }
