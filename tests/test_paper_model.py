@@ -590,11 +590,50 @@ def test_distillation_refuses_a_teacher_whose_maps_floor_elsewhere(tiny_paper, t
     snapped = tmp_path / "snapped.pt"
     ckpt.save(snapped, {k: v for k, v in payload.items() if k not in ("format", "config_obj")})
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, teacher=str(snapped)))
-    with pytest.raises(CheckpointError, match=r"read -1.0 \(env.obs.heightmap_pit_value\).*read None.*pit-value -1.0"):
+    with pytest.raises(CheckpointError, match=r"read -1.0 \(env.obs.heightmap_floor, env.obs.heightmap_pit_value\)"
+                                              r".*read None there.*pit-value -1.0.*lower than -0.42 m"):
         make_trainer(cfg, quiet=True)
     # a campaign may raise the floor of a running teacher on --resume, by name
     assert resume_accepts("env.obs.heightmap_floor", ("env.obs.heightmap_floor",))
     assert not resume_accepts("env.obs.heightmap_floor", ())
+
+
+def test_a_student_on_exact_maps_distils_from_a_teacher_that_saw_every_pit_at_one_depth(tiny_paper, tmp_path):
+    """A teacher trained with a higher floor and a pit value (the campaign's view) reads the student's exact maps
+    through its own view: every value below its floor reads its pit value before its actor sees them; values
+    above are untouched. The DAgger labels of an exact-map recording are those actions too."""
+    from sparsewalk.algo.paper_ppo import HB_SLICE, teacher_input
+    from sparsewalk.sensors.heightmap import coarser_view, view_derivable
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.trainer import ViewedTeacher, copy_from_teacher, make_trainer
+
+    path, base = _teacher_checkpoint(tiny_paper, tmp_path)
+    payload = ckpt.load(path)
+    payload["config"]["env"]["obs"].update(heightmap_floor=-0.42, heightmap_pit_value=-1.0)
+    viewed = tmp_path / "viewed.pt"
+    ckpt.save(viewed, {k: v for k, v in payload.items() if k not in ("format", "config_obj")})
+    cfg = dataclasses.replace(tiny_paper, train=dataclasses.replace(tiny_paper.train, teacher=str(viewed)))
+    assert (cfg.env.obs.heightmap_floor, cfg.env.obs.heightmap_pit_value) == (-1.5, None)
+    tr = make_trainer(cfg, quiet=True)
+    t = tr.teacher
+    assert isinstance(t, ViewedTeacher) and (t.floor, t.pit_value) == (-0.42, -1.0)
+    obs = tr.env.reset()
+    hist, crit = obs["policy"], obs["critic"].clone()
+    crit[:, HB_SLICE.start:HB_SLICE.start + 40] = torch.linspace(-1.2, 0.2, 40)  # pits 0.3-0.9 m below and tops
+    x = teacher_input(hist, crit)
+    h = hist.shape[-1]
+    maps = x[:, h:]
+    seen = torch.where(maps < -0.42, torch.full_like(maps, -1.0), maps)
+    assert (maps < -0.42).any() and (maps >= -0.42).any()
+    assert torch.equal(coarser_view(maps, -0.42, -1.0), seen)
+    torch.testing.assert_close(t.action_mean(x), base.action_mean(torch.cat([hist, seen], -1)))
+    assert not torch.allclose(t.action_mean(x), base.action_mean(x))
+    # the critic, std and o_t normaliser come from the teacher itself
+    assert "prop_norm.mean" in copy_from_teacher(tr.policy, t)
+    # which views follow from which: a finer floor, or the same view; never a coarser one
+    assert view_derivable(-1.5, None, -0.42, -1.0) and view_derivable(-0.42, -1.0, -0.42, -1.0)
+    assert view_derivable(-0.6, -1.2, -0.42, None)
+    assert not view_derivable(-0.42, None, -0.42, -1.0) and not view_derivable(-0.42, -1.0, -1.5, None)
 
 
 def test_gt_map_eval_diagnostic_feeds_the_estimator_the_ground_truth():

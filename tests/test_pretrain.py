@@ -296,6 +296,49 @@ def test_relabel_recomputes_the_teacher_actions(small, capsys):
         short.relabel(teacher)
 
 
+def test_relabel_by_a_teacher_that_saw_every_pit_at_one_depth_reads_the_recorded_exact_maps_its_way(small, capsys):
+    """A recording of exact maps (the student's view) relabelled by a teacher trained with the campaign's view
+    (floor -0.42, pits -1.0): the teacher sees each recorded map with its own view."""
+    import dataclasses
+
+    from sparsewalk.algo.paper_ppo import HB_SLICE, teacher_input
+    from sparsewalk.cli import main
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.sensors.heightmap import coarser_view
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.pretrain import Recording
+    from sparsewalk.train.trainer import teacher_on_maps
+
+    d, rec = small["dir"], small["rec"]
+    payload = ckpt.load(small["teacher"])
+    payload["config"]["env"]["obs"].update(heightmap_floor=-0.42, heightmap_pit_value=-1.0)
+    viewed = d / "viewed_teacher.pt"
+    ckpt.save(viewed, {k: v for k, v in payload.items() if k not in ("format", "config_obj")})
+    base, tcfg, _ = load_policy(str(viewed))
+    student_cfg = get_preset("proposed_campaign")
+    labeller = teacher_on_maps(base, tcfg, student_cfg, rec.history.shape[-1], str(viewed))
+    critic = rec.critic.clone()
+    critic[..., HB_SLICE.start:HB_SLICE.start + 80] = torch.linspace(-0.9, -0.5, 80).half()  # pits 0.2-0.6 m deep
+    other = Recording.from_state_dict(rec.state_dict() | {"teacher_mu": torch.zeros_like(rec.teacher_mu),
+                                                          "critic": critic})
+    other.relabel(labeller)
+    maps = critic.float()[..., HB_SLICE.start:]
+    want = base.action_mean(torch.cat([rec.history.float(), coarser_view(maps, -0.42, -1.0)], -1))
+    torch.testing.assert_close(other.teacher_mu.float(), want, atol=2e-3, rtol=2e-3)
+    exact = base.action_mean(teacher_input(rec.history.float(), critic.float()))
+    assert (want - exact).abs().max() > 1e-4, (want - exact).abs().max()
+    # and through the command, which reads the recording's view from the student's config
+    torch.save(other.state_dict(), d / "viewed_rec.pt")
+    assert main(["pretrain", "--teacher", str(viewed), "--recording", str(d / "viewed_rec.pt"), "--epochs", "1",
+                 "--batch-envs", "4", "--out", str(d / "rv.pt"), "--relabel", "--stage", "student"]) == 0
+    assert "relabelled 150 env steps" in capsys.readouterr().out
+    # a student whose maps read pits more coarsely than the teacher's cannot feed it
+    coarse = dataclasses.replace(student_cfg, env=dataclasses.replace(student_cfg.env, obs=dataclasses.replace(
+        student_cfg.env.obs, heightmap_floor=-0.3)))
+    with pytest.raises(ckpt.CheckpointError, match="lower than -0.42 m"):
+        teacher_on_maps(base, tcfg, coarse, rec.history.shape[-1], str(viewed))
+
+
 def test_keep_epochs_writes_every_epochs_policy_for_averaging(small, capsys):
     from sparsewalk.cli import main
 

@@ -45,6 +45,19 @@ def foot_points() -> torch.Tensor:
     return torch.stack([gx.reshape(-1), gy.reshape(-1)], -1)
 
 
+def coarser_view(maps: torch.Tensor, floor: float, pit_value: float | None) -> torch.Tensor:
+    """Maps ``h(p) - z_base`` read with a higher floor: every value below ``floor`` reads ``pit_value`` (None: the
+    floor itself), as a sampler with that view gives them. Exact for maps whose own floor is lower than ``floor``
+    (see :func:`view_derivable`): a distillation then feeds a teacher trained on that view the student's maps."""
+    return torch.where(maps < floor, torch.full_like(maps, floor if pit_value is None else pit_value), maps)
+
+
+def view_derivable(floor: float, pit_value: float | None, to_floor: float, to_pit_value: float | None) -> bool:
+    """Whether maps read with (``floor``, ``pit_value``) give the maps of (``to_floor``, ``to_pit_value``) by
+    :func:`coarser_view`: the same view, or a lower floor (every value it alters is below ``to_floor`` in both)."""
+    return (floor, pit_value) == (to_floor, to_pit_value) or floor < to_floor
+
+
 class HeightSampler:
     """Nearest-cell lookups into a stack of tile grids.
 

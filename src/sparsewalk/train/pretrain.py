@@ -549,7 +549,10 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         del recs
     if relabel:  # the recordings' teacher actions from ``teacher``, whichever teacher recorded them
         t_relabel = time.perf_counter()
-        rec.relabel(load_policy(teacher)[0])
+        from sparsewalk.train.trainer import teacher_on_maps
+
+        labeller, tcfg, _ = load_policy(teacher)  # fed the recorded maps, which are in the student's view
+        rec.relabel(teacher_on_maps(labeller, tcfg, cfg, rec.history.shape[-1], teacher))
         print(f"relabelled {rec.steps:,} env steps with {teacher} in {time.perf_counter() - t_relabel:.0f} s",
               flush=True)
     info = {"teacher": teacher, "student": student or f"new {preset}", "recorded_env_steps": rec.steps,

@@ -557,8 +557,9 @@ def foot_target(kind: str, env: LocomotionEnv, critic_obs: torch.Tensor) -> torc
     return s.foot_pos[..., 2] - under
 
 
-def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
-    """The ``--train.teacher`` policy, checked against the student's observations."""
+def load_teacher(cfg: Config, env: LocomotionEnv):
+    """The ``--train.teacher`` policy, checked against the student's observations (an :class:`ActorCritic`, or a
+    :class:`ViewedTeacher` around one when it reads the pits another way than the student's maps)."""
     from sparsewalk.env.observations import HEIGHTMAP_DIM
     from sparsewalk.eval.policy_io import load_policy
 
@@ -574,26 +575,60 @@ def load_teacher(cfg: Config, env: LocomotionEnv) -> ActorCritic:
         raise ckpt.CheckpointError(
             f"teacher {path} takes {got} inputs (o_t history of {tcfg.env.obs.history}), but this run gives "
             f"{want} (history of {cfg.env.obs.history}): pass --env.obs.history {tcfg.env.obs.history}")
-    tf, f = tcfg.env.obs.heightmap_floor, cfg.env.obs.heightmap_floor
-    if tf != f:
-        raise ckpt.CheckpointError(
-            f"teacher {path} trained on maps whose floor is {tf} m (env.obs.heightmap_floor), but this run's maps "
-            f"floor at {f} m, so the teacher would see pits it never saw: pass --env.obs.heightmap-floor {tf}")
-    tv, v = tcfg.env.obs.heightmap_pit_value, cfg.env.obs.heightmap_pit_value
-    if tv != v:
-        flag = "(leave it out)" if tv is None else str(tv)
-        raise ckpt.CheckpointError(
-            f"teacher {path} trained on maps whose cells below the floor read {tv} (env.obs.heightmap_pit_value), "
-            f"but this run's read {v}: pass --env.obs.heightmap-pit-value {flag}")
     for p in teacher.parameters():
         p.requires_grad_(False)
-    return teacher
+    return teacher_on_maps(teacher, tcfg, cfg, env.policy_obs_dim, path)
+
+
+class ViewedTeacher(torch.nn.Module):
+    """An ``hmap_gt`` teacher that reads the pits another way than the student's maps (a higher
+    ``env.obs.heightmap_floor``, or a ``heightmap_pit_value``): each of its inputs' maps is read with its own view
+    (:func:`~sparsewalk.sensors.heightmap.coarser_view`) before its actor sees them. So a student can learn the
+    exact H^b (every pit at its depth, as the paper's Table 2 scores it) from a teacher that saw every pit at one
+    depth. ``base`` is the teacher itself."""
+
+    def __init__(self, base: ActorCritic, floor: float, pit_value: float | None, history_dim: int) -> None:
+        super().__init__()
+        self.base, self.floor, self.pit_value, self.history_dim = base, floor, pit_value, history_dim
+
+    @property
+    def actor(self):
+        return self.base.actor
+
+    def action_mean(self, x: torch.Tensor) -> torch.Tensor:
+        from sparsewalk.sensors.heightmap import coarser_view
+
+        h = self.history_dim
+        return self.base.action_mean(torch.cat([x[..., :h], coarser_view(x[..., h:], self.floor, self.pit_value)], -1))
+
+
+def teacher_on_maps(teacher: ActorCritic, tcfg: Config, cfg: Config, history_dim: int, path: str):
+    """``teacher`` (trained with config ``tcfg``) fed the maps of a student with config ``cfg``: itself when both
+    read the pits the same way, a :class:`ViewedTeacher` when the teacher's view follows from the student's (its
+    floor is higher), else a :class:`CheckpointError` naming both views and what is allowed."""
+    from sparsewalk.sensors.heightmap import view_derivable
+
+    t, s = tcfg.env.obs, cfg.env.obs
+    tview, sview = (t.heightmap_floor, t.heightmap_pit_value), (s.heightmap_floor, s.heightmap_pit_value)
+    if tview == sview:
+        return teacher
+    if view_derivable(*sview, *tview):
+        return ViewedTeacher(teacher, *tview, history_dim)
+    pit = "(leave it out)" if t.heightmap_pit_value is None else str(t.heightmap_pit_value)
+    raise ckpt.CheckpointError(
+        f"teacher {path} trained on maps whose floor is {t.heightmap_floor} m and whose cells below it read "
+        f"{t.heightmap_pit_value} (env.obs.heightmap_floor, env.obs.heightmap_pit_value), but this run's maps floor "
+        f"at {s.heightmap_floor} m and read {s.heightmap_pit_value} there, which the teacher's view cannot be made "
+        f"from: allowed the teacher's view (pass --env.obs.heightmap-floor {t.heightmap_floor} "
+        f"--env.obs.heightmap-pit-value {pit}) or maps whose floor is lower than {t.heightmap_floor} m (e.g. the "
+        "exact maps, the default floor -1.5), which the teacher then reads with its own view")
 
 
 def copy_from_teacher(student, teacher: ActorCritic) -> list[str]:
     """Start the student's critic, critic normaliser and action std from the teacher's (same inputs), and its
     o_t-history normaliser from the first part of the teacher's. Returns what was copied."""
     copied = []
+    teacher = getattr(teacher, "base", teacher)  # a ViewedTeacher: the teacher itself
     with torch.no_grad():
         own = dict(student.named_parameters()) | dict(student.named_buffers())
         src = dict(teacher.named_parameters()) | dict(teacher.named_buffers())
