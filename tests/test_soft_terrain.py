@@ -108,3 +108,22 @@ def test_bad_soft_terrain_settings_are_refused():
                             soft_terrain_iterations=5)
     with pytest.raises(ConfigError, match="soft_terrain_iterations.*before the run ends"):
         dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, soft_terrain_iterations=cfg.train.max_iterations))
+
+
+def test_soft_terrain_types_keep_the_other_types_on_their_real_tiles(soft_cfg):
+    """``env.soft_terrain_types``: in stage 1 only the named types' episodes run on soft ground; an env on any
+    other type steps on its real tile (and its foot in a pit still ends the episode)."""
+    e = soft_cfg.env
+    cfg = dataclasses.replace(soft_cfg, env=dataclasses.replace(e, terrain="mixed", num_envs=8,
+                                                                soft_terrain_types=("balance_beams",)))
+    env = LocomotionEnv(cfg, seed=0, cells=[("balance_beams", 1), ("gaps", 1)])
+    env.reset()
+    beams = env.pool.type_id[env.tile] == env.pool.types.index("balance_beams")
+    assert beams.any() and (~beams).any()
+    assert torch.equal(env.soft, beams)
+    env.close()
+    assert dataclasses.replace(e, soft_terrain_types=["gaps"]).soft_terrain_types == ("gaps",)  # from JSON
+    with pytest.raises(ConfigError, match=r"soft_terrain_types.*names among"):
+        dataclasses.replace(e, soft_terrain_types=("beams",))
+    with pytest.raises(ConfigError, match=r"soft_terrain_types.*without --env.soft-terrain-iterations"):
+        dataclasses.replace(e, soft_terrain_iterations=0, soft_terrain_types=("gaps",))

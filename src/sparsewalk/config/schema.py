@@ -619,8 +619,18 @@ class EnvConfig:
     the observations, heightmaps, depth frames and edge masks come from the sparse tile; a touchdown over a pit
     costs ``rewards.foothold`` instead of a fall, and the level curriculum also asks for foothold accuracy
     (``curriculum.soft_promote_miss``, ``soft_demote_miss``). docs/terrain.md."""
+    soft_terrain_types: tuple[str, ...] = ()
+    """The tile types whose episodes run on soft terrain in stage 1; () every type. The others keep their real
+    tiles throughout (e.g. ``balance_beams`` alone, for a teacher that crosses the other types already)."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.soft_terrain_types, (list, str)):  # from JSON, or one name
+            object.__setattr__(self, "soft_terrain_types", (self.soft_terrain_types,) if isinstance(
+                self.soft_terrain_types, str) else tuple(self.soft_terrain_types))
+        _check(all(t in TERRAIN_TYPES for t in self.soft_terrain_types), "EnvConfig.soft_terrain_types",
+               self.soft_terrain_types, f"() (every type) or names among {list(TERRAIN_TYPES)}")
+        _check(not (self.soft_terrain_types and not self.soft_terrain_iterations), "EnvConfig.soft_terrain_types",
+               self.soft_terrain_types, "() without --env.soft-terrain-iterations (no soft stage to restrict)")
         _check(isinstance(self.num_envs, int) and self.num_envs > 0, "EnvConfig.num_envs", self.num_envs,
                "an integer >= 1")
         allowed = ("flat", "mixed", "stepping_stones") + TERRAIN_TYPES

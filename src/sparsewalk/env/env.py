@@ -175,8 +175,12 @@ class LocomotionEnv:
         self.touchdowns = torch.zeros(n)
         self.misses = torch.zeros(n)
         """Touchdowns and those over a pit in this episode (soft terrain's level curriculum)."""
+        self.soft_types = None
+        """(types,) bool: the pool's types that go soft in stage 1, when ``env.soft_terrain_types`` names some."""
         if self.pool is not None and ec.soft_terrain_iterations > 0:
             self.soft_model = self.pool.soft_model(self.cfg.sim)
+            if ec.soft_terrain_types:
+                self.soft_types = torch.tensor([t in ec.soft_terrain_types for t in self.pool.types])
         self.heightmaps: torch.Tensor | None = None
         self.depth = None
         if ec.depth.enabled:
@@ -464,6 +468,8 @@ class LocomotionEnv:
         if self.pool is not None:
             tiles = self.curriculum.sample_tiles(ids)
             soft = torch.full((k,), self.soft_stage, dtype=torch.bool)
+            if self.soft_types is not None:  # env.soft_terrain_types: the other types keep their real tiles
+                soft &= self.soft_types[self.pool.type_id[tiles]]
             changed = (tiles != self.tile[ids]) | (soft != self.soft[ids])
             to_tile, to_soft = changed & ~soft, changed & soft
             if to_tile.any():
