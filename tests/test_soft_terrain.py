@@ -125,5 +125,9 @@ def test_soft_terrain_types_keep_the_other_types_on_their_real_tiles(soft_cfg):
     assert dataclasses.replace(e, soft_terrain_types=["gaps"]).soft_terrain_types == ("gaps",)  # from JSON
     with pytest.raises(ConfigError, match=r"soft_terrain_types.*names among"):
         dataclasses.replace(e, soft_terrain_types=("beams",))
-    with pytest.raises(ConfigError, match=r"soft_terrain_types.*without --env.soft-terrain-iterations"):
-        dataclasses.replace(e, soft_terrain_iterations=0, soft_terrain_types=("gaps",))
+    # the evals turn the soft stage off and keep the types: the real tiles everywhere
+    off = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, soft_terrain_iterations=0))
+    env = LocomotionEnv(off, seed=0, cells=[("balance_beams", 1), ("gaps", 1)])
+    env.reset()
+    assert not env.soft.any()
+    env.close()

@@ -730,6 +730,49 @@ def test_a_pit_value_shows_every_pit_at_one_deep_looking_depth():
         dataclasses.replace(obs, heightmap_pit_value=-0.3)
 
 
+def test_heightmap_shift_moves_the_actors_maps_by_one_cell_and_leaves_the_critics_exact():
+    """``env.obs.heightmap_shift`` p: a share p of the envs' actor maps moved by one cell (H^b and each H^f alike,
+    the border repeating); the critic's maps stay exact; p = 0 gives the exact maps."""
+    from sparsewalk.config import get_preset
+    from sparsewalk.env import LocomotionEnv
+    from sparsewalk.sensors.heightmap import shift_maps
+
+    b = torch.arange(33 * 17, dtype=torch.float32).view(1, 33, 17)
+    f = 1000 + torch.arange(100, dtype=torch.float32).view(1, 4, 5, 5)
+    maps = torch.cat([b.reshape(1, -1), f.reshape(1, -1)], -1).repeat(4, 1)
+    out = shift_maps(maps, torch.tensor([0, 1, 2, 3]))
+    ob, of = out[:, :561].view(4, 33, 17), out[:, 561:].view(4, 4, 5, 5)
+    assert torch.equal(ob[0, :32], b[0, 1:]) and torch.equal(ob[0, 32], b[0, 32])  # ahead; the far row repeats
+    assert torch.equal(ob[1, 1:], b[0, :32]) and torch.equal(ob[1, 0], b[0, 0])
+    assert torch.equal(ob[2, :, :16], b[0, :, 1:]) and torch.equal(ob[3, :, 1:], b[0, :, :16])
+    assert torch.equal(of[0, :, :4], f[0, :, 1:]) and torch.equal(of[3, :, :, 1:], f[0, :, :, :4])
+    cfg = get_preset("hmap_gt")
+    for p in (1.0, 0.0):
+        obs = dataclasses.replace(cfg.env.obs, heightmap_shift=p)
+        c = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=4, terrain="stepping_stones_low",
+                                                              obs=obs))
+        env = LocomotionEnv(c, seed=0)
+        try:
+            o = env.step(torch.zeros(4, 12)).obs
+            actor, exact = o["policy"][:, -661:], o["critic"][:, -661:]
+            torch.testing.assert_close(exact, env.heightmaps)
+            if p == 0:
+                assert torch.equal(actor, exact)
+                continue
+            shifts = torch.stack([shift_maps(exact, torch.full((4,), d)) for d in range(4)])  # (4 dirs, N, 661)
+            assert all(any(torch.equal(actor[i], shifts[d, i]) for d in range(4)) for i in range(4))
+            assert not torch.equal(actor, exact)
+        finally:
+            env.close()
+    from sparsewalk.eval.crossing import crossing_config
+
+    shifted = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, obs=dataclasses.replace(
+        cfg.env.obs, heightmap_shift=0.3)))
+    assert crossing_config(shifted, "gaps", 2, 4, 1, 0.8).env.obs.heightmap_shift == 0.0  # evals: the exact maps
+    with pytest.raises(ConfigError, match="heightmap_shift"):
+        dataclasses.replace(cfg.env.obs, heightmap_shift=1.5)
+
+
 def test_every_tile_model_shares_one_mjdata_layout():
     """The CPU backend steps every tile (and soft terrain's flat model) with one MjData per thread: their layouts
     must match, which the padding boxes' collision bit keeps (MuJoCo 4.2's rollout refuses a mismatch)."""

@@ -144,7 +144,16 @@ class ObsConfig:
     single low value shows every pit at one depth that looks deep: with floor -0.42 and -1.0, a 0.3 m pit looks
     like a 0.7 m one (docs/terrain.md, session 29)."""
 
+    heightmap_shift: float = 0.0
+    """Not the paper's (0: off). With ``--env.policy-heightmaps`` (the teacher): the probability, per env and
+    control step, that the actor's H^b and H^f are moved by one 5 cm cell, forward, back, left or right (one of
+    the four at random; the border cells repeat). The critic's maps stay exact. A depth student's maps are off by
+    about a cell at the edges, and a teacher whose actions move with such a shift is hard to imitate (docs/model.md,
+    session 32: one cell moved the published teacher's actions by 0.14-0.25 MSE, session 19's by 0.07-0.15)."""
+
     def __post_init__(self) -> None:
+        _check(0.0 <= self.heightmap_shift <= 1.0, "ObsConfig.heightmap_shift", self.heightmap_shift,
+               "a probability in [0, 1] (0: off)")
         _positive(self, "history", "scale_ang_vel", "scale_lin_vel", "scale_dof_pos", "scale_dof_vel",
                   "scale_yaw_cmd", "clip")
         _check(-1.5 <= self.heightmap_floor < 0.0, "ObsConfig.heightmap_floor", self.heightmap_floor,
@@ -621,7 +630,8 @@ class EnvConfig:
     (``curriculum.soft_promote_miss``, ``soft_demote_miss``). docs/terrain.md."""
     soft_terrain_types: tuple[str, ...] = ()
     """The tile types whose episodes run on soft terrain in stage 1; () every type. The others keep their real
-    tiles throughout (e.g. ``balance_beams`` alone, for a teacher that crosses the other types already)."""
+    tiles throughout (e.g. ``balance_beams`` alone, for a teacher that crosses the other types already). No effect
+    without ``soft_terrain_iterations`` (the evals set it to 0: the real tiles)."""
 
     def __post_init__(self) -> None:
         if isinstance(self.soft_terrain_types, (list, str)):  # from JSON, or one name
@@ -629,8 +639,6 @@ class EnvConfig:
                 self.soft_terrain_types, str) else tuple(self.soft_terrain_types))
         _check(all(t in TERRAIN_TYPES for t in self.soft_terrain_types), "EnvConfig.soft_terrain_types",
                self.soft_terrain_types, f"() (every type) or names among {list(TERRAIN_TYPES)}")
-        _check(not (self.soft_terrain_types and not self.soft_terrain_iterations), "EnvConfig.soft_terrain_types",
-               self.soft_terrain_types, "() without --env.soft-terrain-iterations (no soft stage to restrict)")
         _check(isinstance(self.num_envs, int) and self.num_envs > 0, "EnvConfig.num_envs", self.num_envs,
                "an integer >= 1")
         allowed = ("flat", "mixed", "stepping_stones") + TERRAIN_TYPES

@@ -431,11 +431,24 @@ class LocomotionEnv:
             self.history[reset_ids] = noisy[reset_ids, None].expand(-1, self.history_len, -1)
         policy = [self.history.reshape(self.num_envs, -1)]
         if self.cfg.env.policy_heightmaps:
-            policy.append(self.heightmaps)
+            policy.append(self._actor_maps())
         obs = {"policy": torch.cat(policy, -1), "critic": self._critic_obs(s, clean)}
         if self.depth is not None:
             obs["depth"] = self.depth.frames.clone()
         return obs
+
+    def _actor_maps(self) -> torch.Tensor:
+        """The actor's H^b, H^f: the exact maps, or with ``env.obs.heightmap_shift`` p, those of a share p of the
+        envs moved by one cell (drawn only when on: the random stream of other runs is unchanged)."""
+        p = self.cfg.env.obs.heightmap_shift
+        if p <= 0:
+            return self.heightmaps
+        from sparsewalk.sensors.heightmap import shift_maps
+
+        n, g = self.num_envs, self.gen
+        moved = torch.rand(n, generator=g) < p
+        direction = torch.randint(0, 4, (n,), generator=g)
+        return torch.where(moved[:, None], shift_maps(self.heightmaps, direction), self.heightmaps)
 
     def _reset_envs(self, ids: torch.Tensor) -> None:
         k = len(ids)

@@ -62,6 +62,7 @@ def crossing_config(cfg: Config, terrain: str, level: int, robots: int, tiles: i
                                **({} if episode_s is None else {"episode_s": episode_s}))
     return dataclasses.replace(cfg, env=dataclasses.replace(
         e, num_envs=robots, terrain=terrain, level=level, termination=term, terrain_cfg=TerrainConfig(),
+        obs=dataclasses.replace(e.obs, heightmap_shift=0.0),  # the exact maps: the shift is a training augmentation
         soft_terrain_iterations=0,  # the real tiles
         randomization=dataclasses.replace(e.randomization, enabled=False),
         # the camera's nominal sensor model, not a per-episode noise intensity

@@ -52,6 +52,21 @@ def coarser_view(maps: torch.Tensor, floor: float, pit_value: float | None) -> t
     return torch.where(maps < floor, torch.full_like(maps, floor if pit_value is None else pit_value), maps)
 
 
+def shift_maps(maps: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
+    """(N, 561 + 100) [H^b, H^f] with each env's maps moved by one cell: ``direction`` (N,) 0 / 1 the rows (x) by
+    +1 / -1 (the map shows what lies a cell further ahead / behind), 2 / 3 the columns (y) by +1 / -1; the cells
+    that move in repeat the border. H^b (33 x 17) and each foot's H^f (5 x 5) move alike."""
+    n = maps.shape[0]
+    b, f = maps[:, :BODY_SHAPE[0] * BODY_SHAPE[1]].view(n, *BODY_SHAPE), maps[:, BODY_SHAPE[0] * BODY_SHAPE[1]:].view(n, 4, 5, 5)
+
+    def moved(t: torch.Tensor) -> torch.Tensor:  # (4, N, ..., R, C): the four shifts
+        return torch.stack([torch.cat([t[..., 1:, :], t[..., -1:, :]], -2), torch.cat([t[..., :1, :], t[..., :-1, :]], -2),
+                            torch.cat([t[..., 1:], t[..., -1:]], -1), torch.cat([t[..., :1], t[..., :-1]], -1)])
+
+    rows = torch.arange(n)
+    return torch.cat([moved(b)[direction, rows].reshape(n, -1), moved(f)[direction, rows].reshape(n, -1)], -1)
+
+
 def view_derivable(floor: float, pit_value: float | None, to_floor: float, to_pit_value: float | None) -> bool:
     """Whether maps read with (``floor``, ``pit_value``) give the maps of (``to_floor``, ``to_pit_value``) by
     :func:`coarser_view`: the same view, or a lower floor (every value it alters is below ``to_floor`` in both)."""
