@@ -10,7 +10,10 @@
 #           to 0.42 mean success, docs/model.md; in session 25 one epoch of the session-24 campaign teacher's labels
 #           took the published student from 0.825 to 0.728; in session 27 four epochs of session 26's campaign teacher's
 #           labels, unaveraged, took it to 0.345 on the seed-2 tiles, 0.05 on low stones level 1 even with the
-#           ground-truth map). Every recording trained on is relabelled by it (--relabel), whichever teacher recorded it.
+#           ground-truth map; in session 32 three epochs of the published hmap_gt's labels, read through the exact
+#           maps, took it to 0.369: its actions move twice as far with a one-cell map error, docs/model.md). A
+#           teacher whose maps read the pits more coarsely than the student's reads the student's maps its own way.
+#           Every recording trained on is relabelled by it (--relabel), whichever teacher recorded it.
 #   SHARE   share of the steps the student drives (default 0.9)
 #   EPOCHS  passes over the recordings (default 8; an epoch of 3 recordings is about 9 min on one core); 0: record
 #           only (rounds in parallel on both cores, then one training run over them all)
