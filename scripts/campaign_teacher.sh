@@ -9,11 +9,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher29}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher32h5}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
 # were lost with their hosts; teacher24 (session 24) trained on an older beams ladder, teacher26 (session 26) on this
 # recipe with beam-level-power 0.5; teacher28 is teacher26b (sessions 26-27, to iteration 443) resumed with the maps'
 # floor at -0.42 and later a torso-clearance penalty (lost with its host); teacher29 (session 29) starts from the
-# committed policy (teacher26b iteration 175) with every pit shown at one deep-looking depth
+# committed policy (teacher26b iteration 175) with every pit shown at one deep-looking depth; teacher30 (sessions
+# 30-32, to iteration 1125) went on from teacher29; teacher32h5 (session 32) starts from teacher30 iteration 1125 with
+# the actor's maps a cell off in half of the steps
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
 RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.4
@@ -36,5 +38,11 @@ RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curricul
         # (13 of 20) and crossed the same stones with 0.66-0.70 m pits (1 of 20), and crossed the shallow ones again
         # (1 of 20) when only its maps showed them 0.68 m deep: what it saw toppled it, not the physics. Session
         # 28's floor alone (pits read -0.42, i.e. shallow) did not help in 150 iterations (docs/terrain.md)
-        --env.obs.heightmap-floor -0.42 --env.obs.heightmap-pit-value -1.0)
+        --env.obs.heightmap-floor -0.42 --env.obs.heightmap-pit-value -1.0
+        # since session 32 (teacher32h5): in each step half of the envs' actor maps are moved by one 5 cm cell in a
+        # random direction (the critic's and every eval's stay exact). A cell's shift moved the campaign teachers'
+        # actions 1.6-2.1 times as far as those of session 19's teacher, which the depth student could follow and
+        # they not (docs/model.md, "Session 32"); after 250 iterations the shift moved them 22-35 % less and the
+        # sweep held (mean 0.936, milestone A at 100 x 4)
+        --env.obs.heightmap-shift 0.5)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"
