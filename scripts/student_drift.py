@@ -58,13 +58,13 @@ def main() -> None:
     p.add_argument("--every", type=int, default=10)
     p.add_argument("--seed", type=int, default=1)
     a = p.parse_args()
-    from sparsewalk.env.observations import PROPRIO_DIM
+    from sparsewalk.env.observations import obs_dims
     from sparsewalk.eval.policy_io import load_policy
     from sparsewalk.train.trainer import teacher_on_maps
 
     student, cfg, _ = load_policy(a.student)
     teacher, tcfg, _ = load_policy(a.teacher)  # read with its own view of the pits when the student's is finer
-    teacher = teacher_on_maps(teacher, tcfg, cfg, PROPRIO_DIM * cfg.env.obs.history, a.teacher)
+    teacher = teacher_on_maps(teacher, tcfg, cfg, obs_dims(cfg.env)[0], a.teacher)
     for who in ("student", "teacher"):
         print(f"{who} driving ({a.terrain} level {a.level}, {a.robots} robots): step, MSE(student, teacher) over "
               "the last steps, mean progress past the sparse start [m], robots whose episode ended")

@@ -122,7 +122,9 @@ def test_soft_terrain_types_keep_the_other_types_on_their_real_tiles(soft_cfg):
     assert beams.any() and (~beams).any()
     assert torch.equal(env.soft, beams)
     env.close()
-    assert dataclasses.replace(e, soft_terrain_types=["gaps"]).soft_terrain_types == ("gaps",)  # from JSON
+    from sparsewalk.config import Config
+
+    assert Config.from_dict(cfg.to_dict()).env.soft_terrain_types == ("balance_beams",)  # through config.json
     with pytest.raises(ConfigError, match=r"soft_terrain_types.*names among"):
         dataclasses.replace(e, soft_terrain_types=("beams",))
     # the evals turn the soft stage off and keep the types: the real tiles everywhere

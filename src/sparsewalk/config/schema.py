@@ -634,9 +634,6 @@ class EnvConfig:
     without ``soft_terrain_iterations`` (the evals set it to 0: the real tiles)."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.soft_terrain_types, (list, str)):  # from JSON, or one name
-            object.__setattr__(self, "soft_terrain_types", (self.soft_terrain_types,) if isinstance(
-                self.soft_terrain_types, str) else tuple(self.soft_terrain_types))
         _check(all(t in TERRAIN_TYPES for t in self.soft_terrain_types), "EnvConfig.soft_terrain_types",
                self.soft_terrain_types, f"() (every type) or names among {list(TERRAIN_TYPES)}")
         _check(isinstance(self.num_envs, int) and self.num_envs > 0, "EnvConfig.num_envs", self.num_envs,

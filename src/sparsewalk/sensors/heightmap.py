@@ -56,11 +56,12 @@ def shift_maps(maps: torch.Tensor, direction: torch.Tensor) -> torch.Tensor:
     """(N, 561 + 100) [H^b, H^f] with each env's maps moved by one cell: ``direction`` (N,) 0 / 1 the rows (x) by
     +1 / -1 (the map shows what lies a cell further ahead / behind), 2 / 3 the columns (y) by +1 / -1; the cells
     that move in repeat the border. H^b (33 x 17) and each foot's H^f (5 x 5) move alike."""
-    n = maps.shape[0]
-    b, f = maps[:, :BODY_SHAPE[0] * BODY_SHAPE[1]].view(n, *BODY_SHAPE), maps[:, BODY_SHAPE[0] * BODY_SHAPE[1]:].view(n, 4, 5, 5)
+    n, k = maps.shape[0], BODY_SHAPE[0] * BODY_SHAPE[1]
+    b, f = maps[:, :k].view(n, *BODY_SHAPE), maps[:, k:].view(n, 4, 5, 5)
 
     def moved(t: torch.Tensor) -> torch.Tensor:  # (4, N, ..., R, C): the four shifts
-        return torch.stack([torch.cat([t[..., 1:, :], t[..., -1:, :]], -2), torch.cat([t[..., :1, :], t[..., :-1, :]], -2),
+        return torch.stack([torch.cat([t[..., 1:, :], t[..., -1:, :]], -2),
+                            torch.cat([t[..., :1, :], t[..., :-1, :]], -2),
                             torch.cat([t[..., 1:], t[..., -1:]], -1), torch.cat([t[..., :1], t[..., :-1]], -1)])
 
     rows = torch.arange(n)
@@ -135,9 +136,7 @@ class HeightSampler:
         return self.clip[0] if self.pit_value is None else min(self.pit_value, self.clip[0])
 
     def _below_floor(self, h: torch.Tensor) -> torch.Tensor:
-        if self.pit_value is None:
-            return h
-        return torch.where(h < self.clip[0], torch.full_like(h, self.pit_value), h)
+        return h if self.pit_value is None else coarser_view(h, self.clip[0], self.pit_value)
 
     def body_map(self, tile: torch.Tensor, base_pos: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
         """(N, 33, 17) H^b."""
