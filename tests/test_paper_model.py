@@ -558,6 +558,47 @@ def test_distillation_from_an_hmap_gt_teacher(tiny_paper, tmp_path):
     more.env.close()
 
 
+def test_kickstarting_keeps_ppo_on_the_students_samples_and_adds_the_weighted_action_mse(tiny_paper, tmp_path):
+    from sparsewalk.algo.paper_ppo import teacher_input
+    from sparsewalk.train.trainer import make_trainer
+
+    path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
+    tc = tiny_paper.train
+    with pytest.raises(ConfigError, match=r"TrainConfig.teacher_mix.*--train.teacher-mix 0 0"):
+        dataclasses.replace(tiny_paper, train=dataclasses.replace(tc, teacher=str(path), teacher_coef=0.5))
+    with pytest.raises(ConfigError, match=r"TrainConfig.teacher_coef.*without --train.teacher"):
+        dataclasses.replace(tiny_paper, train=dataclasses.replace(tc, teacher_coef=0.5, teacher_mix=(0.0, 0.0)))
+    with pytest.raises(ConfigError, match=r"TrainConfig.teacher_coef.*>= 0"):
+        dataclasses.replace(tiny_paper, train=dataclasses.replace(tc, teacher=str(path), teacher_coef=-1.0,
+                                                                  teacher_mix=(0.0, 0.0)))
+    cfg = dataclasses.replace(tiny_paper, train=dataclasses.replace(tc, teacher=str(path), teacher_coef=0.5,
+                                                                    teacher_mix=(0.0, 0.0)))
+    tr = make_trainer(cfg, quiet=True)
+    expect = teacher.action_mean(teacher_input(tr.obs["policy"], tr.obs["critic"]))
+    stats = tr.train_iteration()
+    st = tr.storage
+    # the teacher labels every step but never acts: the actions are the student's own samples, not its mean
+    torch.testing.assert_close(st.teacher_mu[0], expect)
+    assert not torch.allclose(st.actions, st.teacher_mu) and not torch.allclose(st.actions, st.mu)
+    assert "distill/teacher_p" not in stats
+    # PPO's surrogate and entropy are optimised, and the action MSE is logged beside them
+    assert {"loss/surrogate", "loss/entropy", "loss/action_mse", "loss/refined_l1"} <= set(stats)
+    # the minibatch loss is PPO's plus the estimator's plus 0.5 x the action MSE
+    gen = torch.Generator().manual_seed(0)
+    envs = torch.arange(st.N)
+    L = tr.ppo.losses(st, envs, gen)
+    gen.manual_seed(0)
+    tr.ppo.teacher_coef = 0.0
+    plain = tr.ppo.losses(st, envs, gen)
+    assert "action_mse" not in plain
+    torch.testing.assert_close(L["total"] - plain["total"], 0.5 * L["action_mse"])
+    # the same on the actor-only minibatches (--model.joint-minibatches)
+    tr.ppo.teacher_coef = 0.5
+    A = tr.ppo.actor_losses(st, envs)
+    torch.testing.assert_close(A["total"] - A["ppo"], 0.5 * A["action_mse"])
+    tr.env.close()
+
+
 def test_distillation_refuses_a_teacher_without_ground_truth_maps(tiny_paper, tmp_path):
     from sparsewalk.train.checkpoint import CheckpointError
     from sparsewalk.train.trainer import make_trainer

@@ -143,12 +143,17 @@ class SequenceStorage(StepBuffers):
 class PaperPPO(PPO):
     """Owns the optimiser; :meth:`update` replays every rollout sequence from its start state."""
 
-    def __init__(self, policy: PaperPolicy, cfg: PPOConfig, model: ModelConfig, distill: bool = False) -> None:
+    def __init__(self, policy: PaperPolicy, cfg: PPOConfig, model: ModelConfig, distill: bool = False,
+                 teacher_coef: float = 0.0) -> None:
         super().__init__(policy, cfg)
         self.model = model
-        self.distill = distill
+        self.distill = distill and not teacher_coef
         """Distillation (``--train.teacher``): MSE to the teacher's action means (``st.teacher_mu``) and the
         value loss replace the PPO surrogate and entropy; the learning rate stays fixed."""
+        self.teacher_coef = float(teacher_coef)
+        """Kickstarting (``--train.teacher-coef``): PPO as without a teacher, plus this weight x the MSE to the
+        teacher's action means (0: none, or distillation when ``distill``)."""
+
 
     def _depth_features(self, st: SequenceStorage, envs: torch.Tensor) -> torch.Tensor | None:
         """(T, B, F) depth CNN features of ``envs``, or None without a camera. The CNN runs once per distinct
@@ -214,8 +219,14 @@ class PaperPPO(PPO):
         return L
 
     def actor_losses(self, st: SequenceStorage, envs: torch.Tensor) -> dict[str, torch.Tensor]:
-        """PPO alone, on the actor inputs recorded in the rollout: only the actor, critic and std learn."""
-        return self._ppo_losses(st, envs, self.policy.actor(st.actor_in[:, envs]))
+        """PPO alone (with kickstarting's action MSE), on the actor inputs recorded in the rollout: only the
+        actor, critic and std learn."""
+        mean = self.policy.actor(st.actor_in[:, envs])
+        L = self._ppo_losses(st, envs, mean)
+        if self.teacher_coef:
+            L["action_mse"] = (mean - st.teacher_mu[:, envs]).square().mean()
+            L["total"] = L["total"] + self.teacher_coef * L["action_mse"]
+        return L
 
     def supervised_losses(self, st: SequenceStorage, envs: torch.Tensor, out: dict) -> dict[str, torch.Tensor]:
         """The losses of a :meth:`replay` output ``out`` that need no returns: T-RCr's, the estimator's, the KL of
@@ -236,9 +247,10 @@ class PaperPPO(PPO):
             min=1.0)
         mu, logvar = out["mu"], out["logvar"]
         L["kl"] = (-0.5 * (1 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
-        if self.distill:
-            L["action_mse"] = (out["mean"] - sel(st.teacher_mu)).square().mean()
         L["aux"] = sum(v for k, v in L.items() if k.endswith(("_mse", "_l1"))) + self.model.kl_weight * L["kl"]
+        if self.distill or self.teacher_coef:
+            L["action_mse"] = (out["mean"] - sel(st.teacher_mu)).square().mean()
+            L["aux"] = L["aux"] + (self.teacher_coef or 1.0) * L["action_mse"]
         return L
 
     def losses(self, st: SequenceStorage, envs: torch.Tensor, gen: torch.Generator) -> dict[str, torch.Tensor]:

@@ -782,7 +782,7 @@ class ModelConfig:
 RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "env.obs.heightmap_floor",
                      "env.obs.heightmap_pit_value", "ppo.epochs", "ppo.minibatches", "ppo.sample_share",
                      "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl", "ppo.max_grad_norm",
-                     "train.teacher_mix", "train.teacher_mix_iterations")
+                     "train.teacher_mix", "train.teacher_mix_iterations", "train.teacher_coef")
 """What ``--train.resume-changes`` may name: settings read afresh at every step or update. A new
 ``env.curriculum.variants`` builds the terrain pool anew with that many tiles per cell: every env's episode
 restarts on one of them, and the curriculum (each env's level on each type, the failure counts) carries over
@@ -857,6 +857,12 @@ class TrainConfig:
     interpolated linearly over the first ``teacher_mix_iterations`` iterations, then held at last."""
     teacher_mix_iterations: int = 40
     """Iterations over which ``teacher_mix`` goes from its first value to its last."""
+    teacher_coef: float = 0.0
+    """With ``teacher``: 0 (the default) distils as above. > 0 keeps PPO (its surrogate and entropy, on the
+    student's own sampled actions, the teacher never acting: ``teacher_mix`` must be 0 0) and adds
+    ``teacher_coef`` x MSE(action mean, the teacher's action mean) to every minibatch's loss: kickstarting
+    (Schmitt et al. 2018, "Kickstarting Deep Reinforcement Learning"), to fine-tune a distilled student with RL
+    while the teacher's actions hold it near what it learned."""
 
     def __post_init__(self) -> None:
         for name in self.resume_changes:
@@ -869,6 +875,13 @@ class TrainConfig:
         mix = self.teacher_mix
         _check(len(mix) == 2 and all(0.0 <= float(m) <= 1.0 for m in mix), "TrainConfig.teacher_mix", mix,
                "two probabilities in [0, 1]: (first, last)")
+        _check(isinstance(self.teacher_coef, (int, float)) and self.teacher_coef >= 0, "TrainConfig.teacher_coef",
+               self.teacher_coef, "a weight >= 0 (0: distil; > 0: PPO plus that weight x the action MSE to the teacher)")
+        _check(not self.teacher_coef or self.teacher, "TrainConfig.teacher_coef", self.teacher_coef,
+               "0 without --train.teacher (the weight of the action MSE to the teacher)")
+        _check(not self.teacher_coef or tuple(float(m) for m in mix) == (0.0, 0.0), "TrainConfig.teacher_mix", mix,
+               "0 0 with --train.teacher-coef > 0: PPO learns from the student's own sampled actions, so the "
+               "teacher only labels (pass --train.teacher-mix 0 0)")
 
     def teacher_probability(self, iteration: int) -> float:
         """The probability that an env acts with the teacher's action at ``iteration``."""

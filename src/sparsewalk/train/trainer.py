@@ -437,7 +437,8 @@ class PaperTrainer(Trainer):
         p = cfg.ppo
         self.policy = self._on_device_policy(lambda: PaperPolicy.from_config(cfg))
         self.teacher = load_teacher(cfg, env).to(self.device) if cfg.train.teacher else None
-        self.ppo = PaperPPO(self.policy, p, cfg.model, distill=self.teacher is not None)
+        self.ppo = PaperPPO(self.policy, p, cfg.model, distill=self.teacher is not None,
+                            teacher_coef=cfg.train.teacher_coef)
         foot_dim = 100 if cfg.model.foot_target == "heightmap" else 4
         self.storage = SequenceStorage(p.num_steps, env.num_envs, env.policy_obs_dim, env.critic_obs_dim,
                                        self.depth_shape, foot_dim, in_features(self.policy.actor))
@@ -505,12 +506,13 @@ class PaperTrainer(Trainer):
                            use_gt=self.adasmpl.use_gt, depth_features=self.depth_feats)
             mu = out["mean"]
             sigma = pol.log_std.exp().expand_as(mu)
-            if self.teacher is not None:  # DAgger: the teacher's action or the student's mean
+            if self.teacher is not None:  # the teacher's action means label every step
                 teacher_mu = self.teacher.action_mean(teacher_input(hist, crit))
                 st.teacher_mu[st.step] = teacher_mu
+            if self.teacher is not None and not self.ppo.teacher_coef:  # DAgger: the teacher's action or the mean
                 by_teacher = torch.rand(env.num_envs, generator=self.gen) < teacher_p
                 actions = torch.where(by_teacher[:, None], teacher_mu, mu)
-            else:
+            else:  # PPO (kickstarted or not): the student's own samples
                 actions = mu + sigma * torch.randn(mu.shape, generator=self.gen)
             logp = torch.distributions.Normal(mu, sigma).log_prob(actions).sum(-1)
             values = pol.value(crit)
@@ -542,7 +544,8 @@ class PaperTrainer(Trainer):
         return {"collect/step_reward": st.rewards.mean().item(), "adasmpl/p_smpl": self.adasmpl.p,
                 "adasmpl/gt_share": float(self.adasmpl.use_gt.float().mean()),
                 "time/env_step_s": env_s, "time/depth_s": depth_s,
-                **({"distill/teacher_p": teacher_p} if self.teacher is not None else {})}
+                **({"distill/teacher_p": teacher_p} if self.teacher is not None and not self.ppo.teacher_coef
+                   else {})}
 
 
 def foot_target(kind: str, env: LocomotionEnv, critic_obs: torch.Tensor) -> torch.Tensor:
