@@ -154,7 +154,6 @@ class PaperPPO(PPO):
         """Kickstarting (``--train.teacher-coef``): PPO as without a teacher, plus this weight x the MSE to the
         teacher's action means (0: none, or distillation when ``distill``)."""
 
-
     def _depth_features(self, st: SequenceStorage, envs: torch.Tensor) -> torch.Tensor | None:
         """(T, B, F) depth CNN features of ``envs``, or None without a camera. The CNN runs once per distinct
         frame pair (frames change at 10 Hz, and at resets); the features are forward-filled along time."""
