@@ -25,12 +25,9 @@ s["policy"]["log_std"] = torch.full_like(s["policy"]["log_std"], math.log(0.25))
 torch.save(s, sys.argv[1])
 EOF
 fi
-# The curriculum as the teacher's (scripts/campaign_teacher.sh) without its lateral spawn jitter, which the student
-# never trained with; AdaSmpl capped at 0.5 (docs/model.md, run 8) and the edge-weighted map loss of its rounds.
-RECIPE=(--preset proposed_campaign --ppo.epochs 2 --ppo.sample-share 0.5
-        --env.curriculum.progress-end 1 --env.curriculum.revisit 0.4 --env.curriculum.revisit-focus 0.5
-        --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16 --env.curriculum.class-weights 0.7 0.15 0.15
-        --env.curriculum.arrival-level peers --env.terrain-cfg.beam-level-power 0.7
+# The teacher's curriculum (CAMPAIGN_CURRICULUM) without its lateral spawn jitter, which the student never trained
+# with; AdaSmpl capped at 0.5 (docs/model.md, run 8) and the edge-weighted map loss of its rounds.
+RECIPE=(--preset proposed_campaign --ppo.epochs 2 --ppo.sample-share 0.5 "${CAMPAIGN_CURRICULUM[@]}"
         --model.adasmpl-max-p 0.5 --model.recon-edge-weight 3 --train.save-interval 5 --train.keep-policies 25
         --train.teacher checkpoints/hmap_gt_s19/policy.pt --train.teacher-coef 1.0 --train.teacher-mix 0 0)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"

@@ -6,6 +6,13 @@ if [ "$THREADS" -gt 0 ]; then  # also OpenMP's and numba's pools: an idle OpenMP
   export OMP_NUM_THREADS=$THREADS NUMBA_NUM_THREADS=$THREADS OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}
 fi
 
+# The campaign curriculum on top of the campaign presets, shared by the teacher (scripts/campaign_teacher.sh, which
+# says why each value) and the student's RL fine-tune (scripts/campaign_kickstart.sh); docs/terrain.md has each option.
+CAMPAIGN_CURRICULUM=(--env.curriculum.progress-end 1 --env.curriculum.revisit 0.4 --env.curriculum.revisit-focus 0.5
+                     --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16
+                     --env.curriculum.class-weights 0.7 0.15 0.15 --env.curriculum.arrival-level peers
+                     --env.terrain-cfg.beam-level-power 0.7)
+
 # campaign_train RUN_DIR WARM_START ARGS...: resume RUN_DIR exactly when it has a checkpoint (with the warm start it
 # was begun from, which --resume requires unchanged); else start it, from the slim policy WARM_START when that
 # file exists, and at the curriculum levels it was trained at. ARGS: the recipe, then the caller's extra arguments.

@@ -18,10 +18,8 @@ RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher32h5}  # teacher18 (sessions 18-21), te
 # the actor's maps a cell off in half of the steps
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
-RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curriculum.revisit 0.4
-        --env.curriculum.revisit-focus 0.5 --env.curriculum.tile-focus 0.5 --env.curriculum.variants 16
-        --env.curriculum.class-weights 0.7 0.15 0.15 --env.curriculum.arrival-level peers
-        --env.curriculum.spawn-y-jitter 0.2 --train.save-interval 25
+RECIPE=(--preset hmap_gt_campaign "${CAMPAIGN_CURRICULUM[@]}" --env.curriculum.spawn-y-jitter 0.2
+        --train.save-interval 25
         # every 25th iteration's slim policy kept in RUN_DIR/policies/ (since session 27): a mean of several snapshots
         # (sparsewalk average) crossed balance beams level 7 far more often than one (checkpoints/README.md)
         --train.keep-policies 25
@@ -31,8 +29,8 @@ RECIPE=(--preset hmap_gt_campaign --env.curriculum.progress-end 1 --env.curricul
         # 25's power 0.5 (levels 0, 3.0, 4.2, ...) did not bring it back. Since session 26: power 0.7, and revisits
         # 0.4 (0.35) with half of their levels drawn uniformly (revisit-focus 0.5, was 0.75). Side by side from the
         # session-25 policy, 4.3 M env steps each, power 0.7 held the easy beams of the unseen tiles a little better
-        # than power 0.5, but neither fixed level 0 on shallow pits (docs/terrain.md)
-        --env.terrain-cfg.beam-level-power 0.7
+        # than power 0.5, but neither fixed level 0 on shallow pits (docs/terrain.md). (The power, 0.7, is in
+        # CAMPAIGN_CURRICULUM, scripts/campaign_lib.sh.)
         # since session 29 (teacher29): every map value below -0.42 m (h(p) - z_base) reads -1.0, so that every pit
         # of Appendix B looks the same, and deep. teacher26b fell on balance beams level 0 with 0.30-0.34 m pits
         # (13 of 20) and crossed the same stones with 0.66-0.70 m pits (1 of 20), and crossed the shallow ones again

@@ -223,9 +223,14 @@ class PaperPPO(PPO):
         mean = self.policy.actor(st.actor_in[:, envs])
         L = self._ppo_losses(st, envs, mean)
         if self.teacher_coef:
-            L["action_mse"] = (mean - st.teacher_mu[:, envs]).square().mean()
+            L["action_mse"] = self._action_mse(st, envs, mean)
             L["total"] = L["total"] + self.teacher_coef * L["action_mse"]
         return L
+
+    @staticmethod
+    def _action_mse(st: SequenceStorage, envs: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        """MSE of the (T, B, 12) action means ``mean`` of ``envs`` to the teacher's recorded ones."""
+        return (mean - st.teacher_mu[:, envs]).square().mean()
 
     def supervised_losses(self, st: SequenceStorage, envs: torch.Tensor, out: dict) -> dict[str, torch.Tensor]:
         """The losses of a :meth:`replay` output ``out`` that need no returns: T-RCr's, the estimator's, the KL of
@@ -248,7 +253,7 @@ class PaperPPO(PPO):
         L["kl"] = (-0.5 * (1 + logvar - mu.square() - logvar.exp()).sum(-1)).mean()
         L["aux"] = sum(v for k, v in L.items() if k.endswith(("_mse", "_l1"))) + self.model.kl_weight * L["kl"]
         if self.distill or self.teacher_coef:
-            L["action_mse"] = (out["mean"] - sel(st.teacher_mu)).square().mean()
+            L["action_mse"] = self._action_mse(st, envs, out["mean"])
             L["aux"] = L["aux"] + (self.teacher_coef or 1.0) * L["action_mse"]
         return L
 

@@ -509,7 +509,7 @@ class PaperTrainer(Trainer):
             if self.teacher is not None:  # the teacher's action means label every step
                 teacher_mu = self.teacher.action_mean(teacher_input(hist, crit))
                 st.teacher_mu[st.step] = teacher_mu
-            if self.teacher is not None and not self.ppo.teacher_coef:  # DAgger: the teacher's action or the mean
+            if self.ppo.distill:  # DAgger: the teacher's action or the student's mean
                 by_teacher = torch.rand(env.num_envs, generator=self.gen) < teacher_p
                 actions = torch.where(by_teacher[:, None], teacher_mu, mu)
             else:  # PPO (kickstarted or not): the student's own samples
@@ -544,8 +544,7 @@ class PaperTrainer(Trainer):
         return {"collect/step_reward": st.rewards.mean().item(), "adasmpl/p_smpl": self.adasmpl.p,
                 "adasmpl/gt_share": float(self.adasmpl.use_gt.float().mean()),
                 "time/env_step_s": env_s, "time/depth_s": depth_s,
-                **({"distill/teacher_p": teacher_p} if self.teacher is not None and not self.ppo.teacher_coef
-                   else {})}
+                **({"distill/teacher_p": teacher_p} if self.ppo.distill else {})}
 
 
 def foot_target(kind: str, env: LocomotionEnv, critic_obs: torch.Tensor) -> torch.Tensor:
