@@ -123,6 +123,7 @@ def test_resume_with_named_setting_changes(tiny_run, tmp_path, capsys):
     from sparsewalk.config.schema import resume_changeable
 
     assert resume_changeable("train.teacher_mix") and resume_changeable("train.teacher_mix_iterations")  # DAgger's mix
+    assert resume_changeable("train.teacher") and not resume_changeable("train.teacher_x")  # a new labeller
     # settings that a saved state or a tensor shape depends on can't be named
     with pytest.raises(SystemExit):  # refused while parsing the flags
         main([*base, "--train.resume-changes", "ppo.actor_hidden"])

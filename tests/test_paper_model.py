@@ -596,7 +596,25 @@ def test_kickstarting_keeps_ppo_on_the_students_samples_and_adds_the_weighted_ac
     tr.ppo.teacher_coef = 0.5
     A = tr.ppo.actor_losses(st, envs)
     torch.testing.assert_close(A["total"] - A["ppo"], 0.5 * A["action_mse"])
+    tr.save()
     tr.env.close()
+    # a resume may swap the labeller (--train.resume-changes train.teacher), and only when asked to
+    from sparsewalk.train import checkpoint as ckpt
+
+    other = ckpt.load(path)
+    other["policy"] = {k: v + 0.1 if k.startswith("actor.") else v for k, v in other["policy"].items()}
+    path2 = tmp_path / "teacher2.pt"
+    ckpt.save(path2, {k: v for k, v in other.items() if k != "format"})
+    swapped = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, teacher=str(path2), max_iterations=3))
+    with pytest.raises(ckpt.CheckpointError, match="train.teacher"):
+        make_trainer(swapped, resume=True, quiet=True)
+    b = make_trainer(dataclasses.replace(swapped, train=dataclasses.replace(
+        swapped.train, resume_changes=("train.teacher",))), resume=True, quiet=True)
+    x = teacher_input(b.obs["policy"], b.obs["critic"])
+    assert b.iteration == 1 and not torch.allclose(b.teacher.action_mean(x), teacher.action_mean(x))
+    teacher.load_state_dict(other["policy"])
+    torch.testing.assert_close(b.teacher.action_mean(x), teacher.action_mean(x))
+    b.env.close()
 
 
 def test_distillation_refuses_a_teacher_without_ground_truth_maps(tiny_paper, tmp_path):

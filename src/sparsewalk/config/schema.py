@@ -782,8 +782,10 @@ class ModelConfig:
 RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "env.obs.heightmap_floor",
                      "env.obs.heightmap_pit_value", "ppo.epochs", "ppo.minibatches", "ppo.sample_share",
                      "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl", "ppo.max_grad_norm",
-                     "train.teacher_mix", "train.teacher_mix_iterations", "train.teacher_coef")
-"""What ``--train.resume-changes`` may name: settings read afresh at every step or update. A new
+                     "train.teacher", "train.teacher_mix", "train.teacher_mix_iterations", "train.teacher_coef")
+"""What ``--train.resume-changes`` may name: settings read afresh at every step or update. ``train.teacher`` (the
+labeller, loaded when the run starts; no saved state depends on it) may be swapped for another of the same view
+rules, e.g. a better teacher for a kickstarted student. A new
 ``env.curriculum.variants`` builds the terrain pool anew with that many tiles per cell: every env's episode
 restarts on one of them, and the curriculum (each env's level on each type, the failure counts) carries over
 (``LocomotionEnv.load_state_dict``)."""
