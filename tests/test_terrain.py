@@ -151,6 +151,34 @@ def test_beam_level_power_keeps_the_ends_and_spaces_the_levels_finer_at_the_hard
         TerrainConfig(beam_level_power=0.0)
 
 
+def test_continuous_training_beams_replace_a_share_of_the_balance_beam_tiles():
+    """``beam_continuous_share`` (training only): that share of the balance-beam tiles is one continuous beam of
+    ``beam_continuous_width`` at the tile's difficulty; at 0 (every eval) no draw is made, so Appendix B's tiles
+    are exactly as before."""
+    def tile(cfg, level, seed=3):
+        return generate("balance_beams", level, cfg, np.random.default_rng(seed))
+
+    zero = tile(dataclasses.replace(CFG, beam_continuous_share=0.0), 4)
+    np.testing.assert_array_equal(zero.boxes, tile(CFG, 4).boxes)
+    every = dataclasses.replace(CFG, beam_continuous_share=1.0)
+    for lv in (0, 4, 9):
+        t = tile(every, lv)
+        p = t.params
+        assert p["continuous"] and p["row_offset"] == 0.0
+        assert p["stone_width"] == pytest.approx(lerp(CFG.beam_continuous_width, lv / 9))
+        beam = t.boxes[np.isclose(t.boxes[:, 4], p["stone_width"])]  # the one beam across the sparse part
+        assert len(beam) == 1 and beam[0, 1] == pytest.approx(0.0) and beam[0, 3] >= CFG.sparse_length
+    # a share in between: some tiles of a level are beams, the others Appendix B's rows
+    half = dataclasses.replace(CFG, beam_continuous_share=0.5)
+    kinds = {tile(half, 2, seed).params["continuous"] for seed in range(12)}
+    assert kinds == {True, False}
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ConfigError, match="beam_continuous_share"):
+            TerrainConfig(beam_continuous_share=bad)
+    with pytest.raises(ConfigError, match="beam_continuous_width"):
+        TerrainConfig(beam_continuous_width=(0.6, 0.0))
+
+
 def _step_grid():
     """A 1 m x 1 m grid at 1 cm: height 0.2 for x >= 0.5 m, 0 before."""
     h = np.zeros((100, 100), dtype=np.float32)

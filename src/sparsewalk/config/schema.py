@@ -274,6 +274,15 @@ class TerrainConfig:
     9). p < 1 spaces the levels finer at the hard end and coarser at the easy end, and keeps Appendix B's level-0
     tiles in the ladder: with 0.5 the levels are Appendix B's 0, 3.0, 4.2, 5.2, 6.0, 6.7, 7.3, 7.9, 8.5 and 9 (a
     training-only ladder since session 25, docs/terrain.md). 1 is Appendix B's."""
+    beam_continuous_share: float = 0.0
+    """Balance beams, training only (0, Appendix B's, in every eval): the share of balance-beam tiles that are one
+    continuous beam of width ``beam_continuous_width`` at the tile's difficulty, in place of the two rows. Appendix
+    B's rows become one beam only at level 9, which a curriculum that stalls at level 6-7 never reaches, and the
+    campaign teacher that crosses level 7 fell off a continuous flat beam 0.5 m wide (docs/terrain.md, session 34)."""
+    beam_continuous_width: tuple[float, float] = (0.7, 0.175)
+    """Balance beams: width of the continuous training beams of ``beam_continuous_share`` [m], from the easiest
+    level (0.7 m: the campaign teacher crossed a flat one in 20 of 20 runs) to the hardest (Appendix B's level-9
+    beam)."""
     beam_stone_length: float = 0.4
     """Balance beams: stone length along x [m]."""
     beam_stone_gap: tuple[float, float] = (0.1, 0.4)
@@ -308,8 +317,11 @@ class TerrainConfig:
         _check(len(self.height_variation) == 2 and min(self.height_variation) >= 0, "TerrainConfig.height_variation",
                self.height_variation, "a pair (easy, hard) of offsets >= 0 [m]")
         _range(self, "pit_depth", 0.05, 5.0)
+        _check(isinstance(self.beam_continuous_share, (int, float)) and 0 <= self.beam_continuous_share <= 1,
+               "TerrainConfig.beam_continuous_share", self.beam_continuous_share,
+               "a share in [0, 1] (0: Appendix B's balance beams only)")
         for name in ("stone_size", "stone_gap_x", "stone_gap_y", "beam_width", "beam_stone_gap", "stepping_beam_length",
-                     "stepping_beam_gap", "gap_width"):
+                     "stepping_beam_gap", "gap_width", "beam_continuous_width"):
             lo, hi = getattr(self, name)
             _check(lo > 0 and hi > 0, f"TerrainConfig.{name}", (lo, hi), "positive sizes")
         for name in ("stone_jitter", "row_jitter"):
@@ -318,7 +330,7 @@ class TerrainConfig:
                    "fractions in [0, 0.5): larger offsets would push a stone out of its cell into its neighbour")
         _check(self.low_randomness_scale <= 1.0, "TerrainConfig.low_randomness_scale", self.low_randomness_scale,
                "0 <= scale <= 1")
-        for name in ("stone_size", "beam_width"):
+        for name in ("stone_size", "beam_width", "beam_continuous_width"):
             _check(max(getattr(self, name)) <= self.tile_width, f"TerrainConfig.{name}", getattr(self, name),
                    f"stones no wider than the tile ({self.tile_width} m)")
         lo, hi = self.beam_row_offset

@@ -98,12 +98,16 @@ def balance_beams(d: float, cfg: TerrainConfig, rng: np.random.Generator) -> Til
     stones are half a pitch long, so the two rows' stones abut. Every stone has its own top (±5 cm); once the
     rows coincide they are one continuous beam, one box with one height variation (docs/terrain.md)."""
     d = d ** cfg.beam_level_power  # 1: Appendix B's linear ladder
+    # training only: a share of the tiles are one continuous beam (no draw at 0, so Appendix B's tiles stay as they are)
+    continuous = cfg.beam_continuous_share > 0 and rng.random() < cfg.beam_continuous_share
     b = _Builder(cfg, rng, d)
     w, off, L0 = lerp(cfg.beam_width, d), lerp(cfg.beam_row_offset, d), cfg.beam_stone_length
     pitch = L0 + lerp(cfg.beam_stone_gap, d)
     x0 = cfg.start_length
     x1 = x0 + math.ceil(cfg.sparse_length / pitch - 1e-9) * pitch
-    if off <= 1e-9 and pitch <= 2 * L0 + 1e-9:  # the rows have closed into one line
+    if continuous:
+        w, off = lerp(cfg.beam_continuous_width, d), 0.0
+    if continuous or (off <= 1e-9 and pitch <= 2 * L0 + 1e-9):  # the rows have closed into one line
         b.box(x0, x1, -w / 2, w / 2, b.top())
         L = x1 - x0
     else:
