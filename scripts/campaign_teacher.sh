@@ -9,13 +9,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher32h5}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher34cb}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
 # were lost with their hosts; teacher24 (session 24) trained on an older beams ladder, teacher26 (session 26) on this
 # recipe with beam-level-power 0.5; teacher28 is teacher26b (sessions 26-27, to iteration 443) resumed with the maps'
 # floor at -0.42 and later a torso-clearance penalty (lost with its host); teacher29 (session 29) starts from the
 # committed policy (teacher26b iteration 175) with every pit shown at one deep-looking depth; teacher30 (sessions
 # 30-32, to iteration 1125) went on from teacher29; teacher32h5 (session 32) starts from teacher30 iteration 1125 with
-# the actor's maps a cell off in half of the steps
+# the actor's maps a cell off in half of the steps; teacher34cb (session 34) from teacher32h5 iteration 350, with
+# continuous training beams
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
 RECIPE=(--preset hmap_gt_campaign "${CAMPAIGN_CURRICULUM[@]}" --env.curriculum.spawn-y-jitter 0.2
@@ -42,5 +43,10 @@ RECIPE=(--preset hmap_gt_campaign "${CAMPAIGN_CURRICULUM[@]}" --env.curriculum.s
         # actions 1.6-2.1 times as far as those of session 19's teacher, which the depth student could follow and
         # they not (docs/model.md, "Session 32"); after 250 iterations the shift moved them 22-35 % less and the
         # sweep held (mean 0.936, milestone A at 100 x 4)
-        --env.obs.heightmap-shift 0.5)
+        --env.obs.heightmap-shift 0.5
+        # since session 34 (teacher34cb): 30 % of the balance-beam tiles are one continuous beam, 0.7 -> 0.175 m wide
+        # over the levels. Appendix B's rows close into one beam only at level 9, which the curriculum never
+        # reached, and the teacher that crossed level 7 fell off any continuous flat beam under 0.6 m (17 of 20 at
+        # 0.5 m); after 275 iterations it crossed a 0.3 m one in 20 of 20 (docs/terrain.md)
+        --env.terrain-cfg.beam-continuous-share 0.3)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"
