@@ -9,14 +9,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher34cb}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher35nw}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
 # were lost with their hosts; teacher24 (session 24) trained on an older beams ladder, teacher26 (session 26) on this
 # recipe with beam-level-power 0.5; teacher28 is teacher26b (sessions 26-27, to iteration 443) resumed with the maps'
 # floor at -0.42 and later a torso-clearance penalty (lost with its host); teacher29 (session 29) starts from the
 # committed policy (teacher26b iteration 175) with every pit shown at one deep-looking depth; teacher30 (sessions
 # 30-32, to iteration 1125) went on from teacher29; teacher32h5 (session 32) starts from teacher30 iteration 1125 with
 # the actor's maps a cell off in half of the steps; teacher34cb (session 34) from teacher32h5 iteration 350, with
-# continuous training beams
+# continuous training beams; teacher35nw (session 35) from teacher34cb iteration 556, the continuous beams narrower
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
 RECIPE=(--preset hmap_gt_campaign "${CAMPAIGN_CURRICULUM[@]}" --env.curriculum.spawn-y-jitter 0.2
@@ -48,5 +48,10 @@ RECIPE=(--preset hmap_gt_campaign "${CAMPAIGN_CURRICULUM[@]}" --env.curriculum.s
         # over the levels. Appendix B's rows close into one beam only at level 9, which the curriculum never
         # reached, and the teacher that crossed level 7 fell off any continuous flat beam under 0.6 m (17 of 20 at
         # 0.5 m); after 275 iterations it crossed a 0.3 m one in 20 of 20 (docs/terrain.md)
-        --env.terrain-cfg.beam-continuous-share 0.3)
+        --env.terrain-cfg.beam-continuous-share 0.3
+        # since session 35 (teacher35nw): those beams 0.45 -> 0.15 m wide. At its curriculum's beams level (about 6.2
+        # on the ladder, difficulty 0.77) the 0.7 -> 0.175 m range trained 0.30 m beams, and after 525 iterations the
+        # teacher crossed a flat 0.22 m beam in 16 of 20 runs and Appendix B's level-9 width, 0.175 m, in 0 of 20;
+        # this range trains 0.22 m there and ends below 0.175 m
+        --env.terrain-cfg.beam-continuous-width 0.45 0.15)
 campaign_train "$RUN_DIR" "$WARM" "${RECIPE[@]}" "$@"

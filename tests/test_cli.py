@@ -308,3 +308,26 @@ def test_training_keeps_its_thread_count_when_another_library_changes_it(monkeyp
         assert seen == [1, 1]
     finally:
         torch.set_num_threads(before)
+
+
+def test_resume_onto_continuous_training_beams_builds_the_tiles_anew(tmp_path, capsys):
+    from sparsewalk.train import checkpoint as ckpt
+
+    rd = tmp_path / "beams"
+    base = ["train", "--quiet", "--train.run-dir", str(rd), *TINY, "--env.terrain", "balance_beams"]
+    assert main([*base, "--train.max-iterations", "2"]) == 0
+    capsys.readouterr()
+    new = ["--env.terrain-cfg.beam-continuous-share", "1", "--env.terrain-cfg.beam-continuous-width", "0.45", "0.15"]
+    code, _, err = run([*base, "--resume", *new, "--train.max-iterations", "3"], capsys)
+    assert code == 2 and "env.terrain_cfg.beam_continuous_share" in err
+    # Appendix B's own tile settings stay fixed on resume
+    with pytest.raises(SystemExit):
+        main([*base, "--resume", "--env.terrain-cfg.beam-width", "0.5", "0.2", "--train.max-iterations", "3",
+              "--train.resume-changes", "env.terrain_cfg.beam_width"])
+    assert "env.terrain_cfg.beam_width" in capsys.readouterr().err
+    code, out, err = run([*base, "--resume", *new, "--train.max-iterations", "3", "--train.resume-changes",
+                          "env.terrain_cfg.beam_continuous_share", "env.terrain_cfg.beam_continuous_width"], capsys)
+    assert code == 0 and "iterations=3" in out
+    assert "beam_continuous_share: 0.0 -> 1.0" in err and "pool changed (its tiles' settings)" in err
+    after = ckpt.load(rd / "checkpoint.pt")
+    assert list(after["config"]["env"]["terrain_cfg"]["beam_continuous_width"]) == [0.45, 0.15]

@@ -840,3 +840,55 @@ def test_the_distillation_bench_gives_the_student_the_teachers_view_of_the_pits(
     cfg = _with_teacher_map_view(tiny_paper, str(snapped))
     assert (cfg.env.obs.heightmap_floor, cfg.env.obs.heightmap_pit_value) == (-0.42, -1.0)
     assert cfg.env.obs.history == tiny_paper.env.obs.history and cfg.model == tiny_paper.model
+
+
+def test_trcr_lr_gives_the_reconstructor_a_fixed_rate_and_a_resume_regroups_the_optimiser(tiny_paper):
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.trainer import make_trainer
+
+    with pytest.raises(ConfigError, match=r"ModelConfig.trcr_lr.*>= 0"):
+        dataclasses.replace(tiny_paper, model=dataclasses.replace(tiny_paper.model, trcr_lr=-1e-4))
+    gt = get_preset("hmap_gt")  # an MLP policy over the true maps: no T-RCr to give a rate to
+    with pytest.raises(ConfigError, match=r"ModelConfig.trcr_lr.*map-source reconstruction"):
+        dataclasses.replace(gt, model=dataclasses.replace(gt.model, trcr_lr=1e-4))
+    # one group at PPO's rate (the paper), trained and saved
+    a = make_trainer(tiny_paper, quiet=True)
+    assert len(a.ppo.optimizer.param_groups) == 1
+    a.train_iteration()
+    a.save()
+    a.env.close()
+    moments = {n: a.ppo.optimizer.state[p]["exp_avg"].clone() for n, p in a.policy.named_parameters()
+               if p in a.ppo.optimizer.state}
+    cfg = dataclasses.replace(tiny_paper, model=dataclasses.replace(tiny_paper.model, trcr_lr=3e-4),
+                              train=dataclasses.replace(tiny_paper.train, max_iterations=3))
+    with pytest.raises(ckpt.CheckpointError, match="model.trcr_lr"):
+        make_trainer(cfg, resume=True, quiet=True)
+    b = make_trainer(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, resume_changes=("model.trcr_lr",))),
+                     resume=True, quiet=True)
+    groups = b.ppo.optimizer.param_groups
+    trcr = {id(p) for p in b.policy.trcr.parameters()}
+    assert len(groups) == 2 and {id(p) for p in groups[1]["params"]} == trcr
+    assert not trcr & {id(p) for p in groups[0]["params"]}
+    # every parameter keeps its Adam moments across the regrouping
+    for n, p in b.policy.named_parameters():
+        if n in moments:
+            torch.testing.assert_close(b.ppo.optimizer.state[p]["exp_avg"], moments[n])
+    # PPO's adaptive rate moves the first group only; T-RCr keeps its fixed rate
+    b.ppo.learning_rate = 1e-3
+    b.ppo.adapt_learning_rate(torch.tensor(1.0))  # far above the desired KL: PPO's rate falls
+    assert groups[0]["lr"] == pytest.approx(1e-3 / 1.5) and groups[1]["lr"] == pytest.approx(3e-4)
+    before = {n: p.detach().clone() for n, p in b.policy.trcr.named_parameters()}
+    b.train_iteration()
+    assert groups[1]["lr"] == pytest.approx(3e-4)
+    assert any(not torch.equal(p, before[n]) for n, p in b.policy.trcr.named_parameters())
+    b.save()
+    b.env.close()
+    # and back to one group: the state maps back by name
+    c = make_trainer(dataclasses.replace(tiny_paper, train=dataclasses.replace(
+        tiny_paper.train, max_iterations=3, resume_changes=("model.trcr_lr",))), resume=True, quiet=True)
+    assert len(c.ppo.optimizer.param_groups) == 1 and c.iteration == 2
+    for n, p in c.policy.named_parameters():
+        q = dict(b.policy.named_parameters())[n]
+        if q in b.ppo.optimizer.state:
+            torch.testing.assert_close(c.ppo.optimizer.state[p]["exp_avg_sq"], b.ppo.optimizer.state[q]["exp_avg_sq"])
+    c.env.close()

@@ -145,14 +145,23 @@ class PaperPPO(PPO):
 
     def __init__(self, policy: PaperPolicy, cfg: PPOConfig, model: ModelConfig, distill: bool = False,
                  teacher_coef: float = 0.0) -> None:
-        super().__init__(policy, cfg)
         self.model = model
+        super().__init__(policy, cfg)
         self.distill = distill and not teacher_coef
         """Distillation (``--train.teacher``): MSE to the teacher's action means (``st.teacher_mu``) and the
         value loss replace the PPO surrogate and entropy; the learning rate stays fixed."""
         self.teacher_coef = float(teacher_coef)
         """Kickstarting (``--train.teacher-coef``): PPO as without a teacher, plus this weight x the MSE to the
         teacher's action means (0: none, or distillation when ``distill``)."""
+
+    def param_groups(self) -> list[dict]:
+        """With ``--model.trcr-lr``: T-RCr's parameters in a group of their own at that fixed rate."""
+        lr, trcr = self.model.trcr_lr, self.policy.trcr
+        if not lr or trcr is None:
+            return super().param_groups()
+        mine = {id(p) for p in trcr.parameters()}
+        return [{"params": [p for p in self.policy.parameters() if id(p) not in mine]},
+                {"params": list(trcr.parameters()), "fixed_lr": float(lr)}]
 
     def _depth_features(self, st: SequenceStorage, envs: torch.Tensor) -> torch.Tensor | None:
         """(T, B, F) depth CNN features of ``envs``, or None without a camera. The CNN runs once per distinct

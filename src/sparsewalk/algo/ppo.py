@@ -49,7 +49,14 @@ class PPO:
         self.policy = policy
         self.cfg = cfg
         self.learning_rate = cfg.learning_rate
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=self.learning_rate)
+        self._groups = self.param_groups()
+        self.optimizer = torch.optim.Adam([dict(g) for g in self._groups], lr=self.learning_rate)
+        self.set_learning_rate(self.learning_rate)
+
+    def param_groups(self) -> list[dict]:
+        """The optimiser's parameter groups: one, the whole policy at PPO's rate (a group with ``fixed_lr`` keeps
+        that rate: :meth:`set_learning_rate`)."""
+        return [{"params": list(self.policy.parameters())}]
 
     def _step(self, total: torch.Tensor) -> None:
         """One Adam step on ``total`` (gradients averaged across ranks, clipped); parameters without a gradient
@@ -104,12 +111,40 @@ class PPO:
             self.learning_rate = max(1e-5, self.learning_rate / 1.5)
         elif 0 < kl < cfg.desired_kl / 2:
             self.learning_rate = min(1e-2, self.learning_rate * 1.5)
+        self.set_learning_rate(self.learning_rate)
+
+    def set_learning_rate(self, lr: float) -> None:
+        """PPO's rate on every parameter group but those with a fixed rate of their own (``fixed_lr``)."""
+        self.learning_rate = float(lr)
         for group in self.optimizer.param_groups:
-            group["lr"] = self.learning_rate
+            group["lr"] = group.get("fixed_lr") or self.learning_rate
+
+    def _param_names(self) -> list[str]:
+        """The policy's parameter names in the optimiser's order (the ids of its state dict)."""
+        names = {id(p): n for n, p in self.policy.named_parameters()}
+        return [names[id(p)] for g in self.optimizer.param_groups for p in g["params"]]
 
     def state_dict(self) -> dict:
-        return {"optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate}
+        return {"optimizer": self.optimizer.state_dict(), "learning_rate": self.learning_rate,
+                "param_names": self._param_names()}
 
     def load_state_dict(self, st: dict) -> None:
-        self.optimizer.load_state_dict(st["optimizer"])
-        self.learning_rate = st["learning_rate"]
+        opt = st["optimizer"]
+        # checkpoints before session 35 have one group in the policy's own parameter order
+        saved = st.get("param_names") or [n for n, _ in self.policy.named_parameters()]
+        now = self._param_names()
+        sizes = [len(g["params"]) for g in self.optimizer.param_groups]
+        if saved != now or [len(g["params"]) for g in opt["param_groups"]] != sizes:
+            # other parameter groups (--model.trcr-lr changed on resume): map the state onto them by name
+            missing = sorted(set(now) ^ set(saved))
+            if missing:
+                raise ValueError(f"the saved optimiser state does not fit this model: parameters {missing[:5]} are "
+                                 "in one and not the other (a checkpoint of another model config)")
+            index = {n: i for i, n in enumerate(now)}
+            current = self.optimizer.state_dict()
+            opt = {"state": {index[saved[i]]: v for i, v in opt["state"].items()},
+                   "param_groups": current["param_groups"]}
+        self.optimizer.load_state_dict(opt)
+        for group, mine in zip(self.optimizer.param_groups, self._groups):
+            group["fixed_lr"] = mine.get("fixed_lr")  # the config's fixed rates, not the saved ones
+        self.set_learning_rate(st["learning_rate"])

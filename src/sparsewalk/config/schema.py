@@ -774,6 +774,12 @@ class ModelConfig:
     """Extra epochs per update that train the terrain reconstructor alone: each minibatch replays only T-RCr
     over the rollout (z^prop computed without gradient) and takes a step on the rough MSE + refined L1. 0 (the
     paper) adds none. T-RCr replays cost about a third of a whole-model replay on CPU (docs/model.md)."""
+    trcr_lr: float = 0.0
+    """A fixed Adam learning rate for T-RCr's parameters (their own parameter group), while the rest of the model
+    follows PPO's rate (``ppo.learning_rate``, adapted to ``ppo.desired_kl``). 0 (the default, the paper's one
+    optimiser) gives T-RCr PPO's rate too. Our addition: an RL fine-tune with a small action std holds the adaptive
+    rate at its 1e-5 floor, where the map stops learning (docs/model.md, "Session 35"). May change on
+    ``--resume`` (the optimiser's state is mapped onto the new groups by parameter name)."""
 
     recon_edge_weight: float = 0.0
     """Extra weight of T-RCr's losses on the edge cells of H^b (a cell whose 3 x 3 neighbourhood spans more than
@@ -783,7 +789,7 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         _positive(self, "adasmpl_window", "latent_dim", "unet_channels")
-        _non_negative(self, "kl_weight", "joint_minibatches", "trcr_epochs", "recon_edge_weight")
+        _non_negative(self, "kl_weight", "joint_minibatches", "trcr_epochs", "recon_edge_weight", "trcr_lr")
         _check(isinstance(self.adasmpl_max_p, (int, float)) and 0.0 <= self.adasmpl_max_p <= 1.0,
                "ModelConfig.adasmpl_max_p", self.adasmpl_max_p, "a probability in [0, 1] (1: the paper's p_smpl)")
         for name, allowed in (("joint_minibatches", "an integer >= 0 (0: every minibatch)"),
@@ -794,13 +800,15 @@ class ModelConfig:
 RESUME_CHANGEABLE = ("env.curriculum", "env.commands", "env.rewards", "env.termination", "env.obs.heightmap_floor",
                      "env.obs.heightmap_pit_value", "ppo.epochs", "ppo.minibatches", "ppo.sample_share",
                      "ppo.entropy_coef", "ppo.value_coef", "ppo.clip", "ppo.desired_kl", "ppo.max_grad_norm",
-                     "train.teacher", "train.teacher_mix", "train.teacher_mix_iterations", "train.teacher_coef")
+                     "train.teacher", "train.teacher_mix", "train.teacher_mix_iterations", "train.teacher_coef",
+                     "model.trcr_lr", "env.terrain_cfg.beam_continuous_share", "env.terrain_cfg.beam_continuous_width")
 """What ``--train.resume-changes`` may name: settings read afresh at every step or update. ``train.teacher`` (the
 labeller, loaded when the run starts; no saved state depends on it) may be swapped for another of the same view
-rules, e.g. a better teacher for a kickstarted student. A new
-``env.curriculum.variants`` builds the terrain pool anew with that many tiles per cell: every env's episode
-restarts on one of them, and the curriculum (each env's level on each type, the failure counts) carries over
-(``LocomotionEnv.load_state_dict``)."""
+rules, e.g. a better teacher for a kickstarted student. ``model.trcr_lr`` regroups the optimiser: its saved state
+is mapped onto the new parameter groups by name. A new
+``env.curriculum.variants``, or new training-only continuous beams (``env.terrain_cfg.beam_continuous_*``), builds
+the terrain pool anew: every env's episode restarts on one of its tiles, and the curriculum (each env's level on
+each type, the failure counts) carries over (``LocomotionEnv.load_state_dict``)."""
 
 
 def _under(name: str, prefix: str) -> bool:
@@ -940,6 +948,9 @@ class Config:
         _check(not self.model.trcr_epochs or (self.model.kind == "paper" and self.model.map_source == "reconstruction"),
                "ModelConfig.trcr_epochs", self.model.trcr_epochs,
                "0 unless --model.kind paper with --model.map-source reconstruction (it trains the T-RCr)")
+        _check(not self.model.trcr_lr or (self.model.kind == "paper" and self.model.map_source == "reconstruction"),
+               "ModelConfig.trcr_lr", self.model.trcr_lr,
+               "0 unless --model.kind paper with --model.map-source reconstruction (it is T-RCr's learning rate)")
         if self.model.kind == "paper":
             e, m = self.env, self.model
             _check(e.privileged_heightmaps, "EnvConfig.privileged_heightmaps", e.privileged_heightmaps,

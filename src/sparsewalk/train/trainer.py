@@ -159,9 +159,7 @@ class Trainer:
                 if lr is None:  # an older slim policy: start at the bottom of the adaptive range and climb
                     lr = WARM_START_LR
                 if cfg.ppo.schedule == "adaptive" and lr < self.ppo.learning_rate:
-                    self.ppo.learning_rate = float(lr)
-                    for group in self.ppo.optimizer.param_groups:
-                        group["lr"] = self.ppo.learning_rate
+                    self.ppo.set_learning_rate(lr)
                 if cfg.train.init_curriculum:
                     self._init_curriculum(src, cfg.train.init_from)
             self._fresh_start()
@@ -260,16 +258,19 @@ class Trainer:
             # exact resume: every rank continues its own envs
             mine = ranks[self.rank]
             self.gen.set_state(mine["gen"])
-            saved_variants = payload["config_obj"].env.curriculum.variants
-            new_pool = saved_variants != self.cfg.env.curriculum.variants
+            saved_env = payload["config_obj"].env
+            saved_variants = saved_env.curriculum.variants
+            new_tiles = saved_env.terrain_cfg != self.cfg.env.terrain_cfg  # only training-only fields may differ
+            new_pool = saved_variants != self.cfg.env.curriculum.variants or new_tiles
             learner = to_device(mine.get("learner", {}), self.device)
             if self.env.load_state_dict(mine["env"], new_pool=new_pool):
                 self.obs = to_device(mine["obs"], self.device)
             else:  # a terrain pool of another size: the episodes restart there, the curriculum carries over
                 if self.rank == 0:
-                    print(f"the terrain pool changed ({saved_variants} -> {self.cfg.env.curriculum.variants} tiles "
-                          "per type and level): every episode restarts on the new tiles, at the level its env had "
-                          "reached; policy, optimiser, counters and curriculum continue", file=sys.stderr)
+                    what = ("its tiles' settings" if new_tiles else
+                            f"{saved_variants} -> {self.cfg.env.curriculum.variants} tiles per type and level")
+                    print(f"the terrain pool changed ({what}): every episode restarts on the new tiles, at the level "
+                          "its env had reached; policy, optimiser, counters and curriculum continue", file=sys.stderr)
                 self.obs = self.env.reset()
                 learner.pop("hidden", None)  # the recurrent states of the episodes that ended
             self._load_extra_state(learner)
