@@ -407,3 +407,32 @@ def test_pretrain_recon_edge_weight_is_written_into_the_students_config_and_refu
     assert "--recon-edge-weight >= 0 or -1" in capsys.readouterr().err
     with pytest.raises(ConfigError, match="recon_edge_weight"):
         dataclasses.replace(small["cfg"].model, recon_edge_weight=-1.0)
+
+
+def test_map_error_layout_script_agrees_with_the_reconstructors_mae_and_plots(small, tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train.pretrain import evaluate_reconstructor
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "map_error_layout.py"
+    spec = importlib.util.spec_from_file_location("map_error_layout", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    torch.manual_seed(0)
+    pol = PaperPolicy.from_config(small["cfg"])
+    rec, envs = small["rec"], torch.arange(5)
+    acc = mod.layout(pol, rec, envs, chunk=7)
+    s = mod.summary(acc)
+    # one env per type: each type's MAE over its cells and steps is the pretrain evaluation's MAE of that env
+    per = evaluate_reconstructor(pol, rec, envs)["val_mae_cells"]
+    for (t, lv), c in zip(rec.cells, range(5)):
+        assert s[t]["mae_cm"] == pytest.approx(100 * per[f"{t} L{lv}"], rel=1e-4)
+        bands = [v for k, v in s[t].items() if k != "mae_cm"]
+        assert sum(b["share_of_error"] for b in bands) == pytest.approx(1.0)
+        a = acc[t]
+        torch.testing.assert_close(a["n_foot"] + a["n_pit"], a["n"])  # every cell is a foothold or a pit cell
+        assert a["abs"].sum() >= a["signed"].abs().sum() - 1e-9
+    mod.plot(acc, tmp_path / "layout.png", "test")
+    assert (tmp_path / "layout.png").stat().st_size > 10_000
