@@ -777,9 +777,10 @@ class ModelConfig:
     trcr_lr: float = 0.0
     """A fixed Adam learning rate for T-RCr's parameters (their own parameter group), while the rest of the model
     follows PPO's rate (``ppo.learning_rate``, adapted to ``ppo.desired_kl``). 0 (the default, the paper's one
-    optimiser) gives T-RCr PPO's rate too. Our addition: an RL fine-tune with a small action std holds the adaptive
-    rate at its 1e-5 floor, where the map stops learning (docs/model.md, "Session 35"). May change on
-    ``--resume`` (the optimiser's state is mapped onto the new groups by parameter name)."""
+    optimiser) gives T-RCr PPO's rate too. Our addition, for an RL fine-tune whose small action std holds the adaptive
+    rate at its 1e-5 floor; at 1e-4 on the kickstarted student (session 35) the map got worse, not better
+    (docs/model.md, "Session 35"). May change on ``--resume`` (the optimiser's state is mapped onto the new groups by
+    parameter name)."""
 
     recon_edge_weight: float = 0.0
     """Extra weight of T-RCr's losses on the edge cells of H^b (a cell whose 3 x 3 neighbourhood spans more than
