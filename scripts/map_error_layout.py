@@ -21,10 +21,10 @@ from pathlib import Path
 
 import torch
 
-from sparsewalk.eval.crossing import PIT_DROP_M
+from sparsewalk.eval.crossing import pit_cells
 from sparsewalk.eval.policy_io import load_policy
 from sparsewalk.sensors.heightmap import BODY_RES, BODY_SHAPE, BODY_X, BODY_Y
-from sparsewalk.train.pretrain import HIDDEN, _read_recording, _replay
+from sparsewalk.train.pretrain import _read_recording, refined_maps
 
 BANDS = {"behind (x < 0)": (BODY_X[0], 0.0), "under (0-0.4 m)": (0.0, 0.4), "ahead (> 0.4 m)": (0.4, BODY_X[1] + 1e-6)}
 
@@ -33,19 +33,14 @@ BANDS = {"behind (x < 0)": (BODY_X[0], 0.0), "under (0-0.4 m)": (0.0, 0.4), "ahe
 def layout(policy, rec, envs: torch.Tensor, chunk: int = 24) -> dict[str, dict[str, torch.Tensor]]:
     """Per type: (33, 17) sums of |error|, of signed error, and counts, over all steps of ``envs``, for all, foothold
     and pit cells."""
-    policy.eval()
-    T = rec.dones.shape[0]
     types = sorted({rec.cells[int(c)][0] for c in rec.cell[envs]})
     kind = torch.tensor([types.index(rec.cells[int(c)][0]) for c in rec.cell[envs]])
     acc = {t: {k: torch.zeros(BODY_SHAPE, dtype=torch.float64) for k in
                ("abs", "signed", "n", "abs_foot", "n_foot", "abs_pit", "n_pit")} for t in types}
-    h_prop, h = torch.zeros(len(envs), HIDDEN), torch.zeros(len(envs), HIDDEN)
-    for t0 in range(0, T, chunk):
-        t1 = min(T, t0 + chunk)
-        _, refined, h_prop, h = _replay(policy, rec, envs, t0, t1, h_prop, h)
+    for t0, t1, refined in refined_maps(policy, rec, envs, chunk):
         hb = rec.hb[t0:t1, envs].float()
         err = (refined - hb).double()  # (T', B, 33, 17)
-        pit = hb < hb.amax((2, 3), keepdim=True) - PIT_DROP_M
+        pit = pit_cells(hb)
         for i, t in enumerate(types):
             m = kind == i
             e, p = err[:, m], pit[:, m]

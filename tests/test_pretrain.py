@@ -427,7 +427,7 @@ def test_map_error_layout_script_agrees_with_the_reconstructors_mae_and_plots(sm
     s = mod.summary(acc)
     # one env per type: each type's MAE over its cells and steps is the pretrain evaluation's MAE of that env
     per = evaluate_reconstructor(pol, rec, envs)["val_mae_cells"]
-    for (t, lv), c in zip(rec.cells, range(5)):
+    for t, lv in rec.cells:
         assert s[t]["mae_cm"] == pytest.approx(100 * per[f"{t} L{lv}"], rel=1e-4)
         bands = [v for k, v in s[t].items() if k != "mae_cm"]
         assert sum(b["share_of_error"] for b in bands) == pytest.approx(1.0)

@@ -40,12 +40,17 @@ PIT_DROP_M = 0.15
 by 5 cm in height and its pits are 0.3-0.7 m deep)."""
 
 
+def pit_cells(hb: torch.Tensor) -> torch.Tensor:
+    """The pit cells of (..., rows, cols) maps ``hb``: more than :data:`PIT_DROP_M` below their map's highest cell."""
+    return hb < hb.amax((-2, -1), keepdim=True) - PIT_DROP_M
+
+
 def map_bias_sums(recon: torch.Tensor, hb: torch.Tensor) -> dict[str, torch.Tensor]:
     """Per-robot sums of the signed error ``recon - hb`` and cell counts over foothold cells and pit cells.
 
     recon, hb: (N, rows, cols) maps [m]. Returns {"foothold_sum", "foothold_n", "pit_sum", "pit_n"}, each (N,)."""
     err = recon - hb
-    pit = hb < hb.amax((1, 2), keepdim=True) - PIT_DROP_M
+    pit = pit_cells(hb)
     foot = ~pit
     return {"foothold_sum": (err * foot).sum((1, 2)), "foothold_n": foot.sum((1, 2)),
             "pit_sum": (err * pit).sum((1, 2)), "pit_n": pit.sum((1, 2))}

@@ -335,18 +335,26 @@ def _per_cell(rec: Recording, envs: torch.Tensor, err: torch.Tensor) -> dict[str
 
 
 @torch.no_grad()
-def evaluate_reconstructor(policy, rec: Recording, envs: torch.Tensor, chunk: int = 24) -> dict:
-    """The MAE of H^refined against H^b [m] over all steps of ``envs``: ``val_mae`` overall and ``val_mae_cells``
-    {"type Lk": mae} per recorded cell."""
+def refined_maps(policy, rec: Recording, envs: torch.Tensor, chunk: int = 24):
+    """T-RCr (in eval mode) over all steps of ``envs`` from zero recurrent states, ``chunk`` steps at a time: yields
+    (t0, t1, H^refined of steps [t0, t1), (t1 - t0, B, 33, 17))."""
     policy.trcr.eval()
     T = rec.dones.shape[0]
-    err = torch.zeros(len(envs), dtype=torch.float64)
     h_prop, h = torch.zeros(len(envs), HIDDEN), torch.zeros(len(envs), HIDDEN)
     for t0 in range(0, T, chunk):
         t1 = min(T, t0 + chunk)
         _, refined, h_prop, h = _replay(policy, rec, envs, t0, t1, h_prop, h)
+        yield t0, t1, refined
+
+
+@torch.no_grad()
+def evaluate_reconstructor(policy, rec: Recording, envs: torch.Tensor, chunk: int = 24) -> dict:
+    """The MAE of H^refined against H^b [m] over all steps of ``envs``: ``val_mae`` overall and ``val_mae_cells``
+    {"type Lk": mae} per recorded cell."""
+    err = torch.zeros(len(envs), dtype=torch.float64)
+    for t0, t1, refined in refined_maps(policy, rec, envs, chunk):
         err += (refined - rec.hb[t0:t1, envs].float()).abs().mean((2, 3)).sum(0).double()
-    err /= T
+    err /= rec.dones.shape[0]
     return {"val_mae": float(err.mean()), "val_mae_cells": _per_cell(rec, envs, err)}
 
 
