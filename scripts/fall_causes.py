@@ -1,7 +1,8 @@
 """Why and where a policy falls on one crossing-eval cell: for every robot that falls in its first episode, the
 termination test that fired (roll, pitch, torso contact, base height), how far into the sparse part it got, and
 the pose at the fall (roll, pitch, base height, the feet's lateral offsets, heights and progress). Prints a table of the
-causes and of the fall positions, and with ``--out`` writes every fall as JSON.
+causes and of the fall positions, the median base height of the robots still walking the track (0.5 m past its
+start to 0.5 m short of 6 m: how low the gait carries the torso), and with ``--out`` writes every fall as JSON.
 
     python scripts/fall_causes.py --checkpoint checkpoints/campaign/teacher/policy.pt --terrain balance_beams --level 6
 
@@ -11,6 +12,8 @@ changes only what the policy sees: its maps show every pit D deep while the phys
 tells a fall the maps cause from one the terrain causes (``--tile pit_depth=0.3,0.34 --seen-pit-depth 0.68``).
 ``--maps-floor F`` evaluates with another ``env.obs.heightmap_floor`` than the checkpoint trained on, and
 ``--maps-pit-value V`` with every map value below that floor reading V (``env.obs.heightmap_pit_value``).
+``--gt-map`` feeds a depth student's estimator the ground-truth H^b instead of its reconstruction (as `sparsewalk
+eval --gt-map`), so that with ``--seen-pit-depth`` the student too can be shown other pits than the tiles have.
 
 A diagnostic for choosing the next recipe change (docs/terrain.md), not a metric: the eval's own figures come from
 `sparsewalk eval`.
@@ -28,7 +31,8 @@ import torch
 
 def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: int, seed: int,
                vx: float = 0.8, tile_changes: dict | None = None, seen_pit_depth: float | None = None,
-               maps_floor: float | None = None, maps_pit_value: float | None = None) -> tuple[list[dict], int]:
+               maps_floor: float | None = None, maps_pit_value: float | None = None,
+               gt_map: bool = False) -> tuple[list[dict], int]:
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.eval.crossing import SUCCESS_DISTANCE, crossing_config
     from sparsewalk.eval.policy_io import deterministic_actor, load_policy
@@ -61,11 +65,11 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
         return inner(s)
 
     env._terminated = spy
-    act = deterministic_actor(policy)
+    act = deterministic_actor(policy, gt_map=gt_map)
     obs = env.reset()
     start = env.pool.sparse_start[env.tile]
     live = torch.ones(env.num_envs, dtype=torch.bool)
-    falls = []
+    falls, heights = [], []  # base heights of the robots still walking, 0.5 m past the start to 0.5 m before 6 m
     with torch.no_grad():
         for step in range(env.max_episode_steps):
             res = env.step(act(obs))
@@ -73,18 +77,26 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
             act.done(ended)
             for i in (live & res.terminated).nonzero().squeeze(-1).tolist():
                 p = seen["pose"][i].tolist()
-                falls.append({"robot": i, "step": step + 1, "progress_m": round(p[0] - float(start[i]), 3),
+                falls.append({"robot": i, "tile": int(env.tile[i]), "step": step + 1,
+                              "progress_m": round(p[0] - float(start[i]), 3),
                               "causes": [c for c, on in seen["causes"].items() if bool(on[i])],
                               "y": round(p[1], 3), "z": round(p[2], 3), "roll": round(p[3], 3),
                               "pitch": round(p[4], 3), "feet_dy": [round(v, 3) for v in p[5:9]],
                               "feet_z": [round(v, 3) for v in p[9:13]],
                               "feet_progress_m": [round(v - float(start[i]), 3) for v in p[13:17]]})
+            along = env.state.base_pos[:, 0] - start
+            walking = live & ~ended & (along > 0.5) & (along < SUCCESS_DISTANCE - 0.5)
+            heights.append(env.state.base_pos[walking, 2].clone())
             crossed = live & ~ended & (env.state.base_pos[:, 0] >= start + SUCCESS_DISTANCE)
             live &= ~(ended | crossed)
             obs = res.obs
             if not live.any():
                 break
     env.close()
+    z = torch.cat(heights)
+    if z.numel():
+        q = z.quantile(torch.tensor([0.1, 0.5, 0.9])).tolist()
+        print(f"base height of the robots on the track [m]: median {q[1]:.3f}  p10 {q[0]:.3f}  p90 {q[2]:.3f}")
     return falls, robots
 
 
@@ -105,6 +117,9 @@ def main() -> None:
                    help="what-if: evaluate with env.obs.heightmap_floor F instead of the checkpoint's")
     p.add_argument("--maps-pit-value", type=float, default=None, metavar="V",
                    help="what-if: with --maps-floor, every map value below the floor reads V (env.obs.heightmap_pit_value)")
+    p.add_argument("--gt-map", action="store_true",
+                   help="what-if for a depth student: its estimator reads the ground-truth H^b (as `sparsewalk eval "
+                        "--gt-map`), which --seen-pit-depth then changes")
     a = p.parse_args()
     changes = {}
     for item in a.tile:
@@ -112,7 +127,7 @@ def main() -> None:
         changes[field] = tuple(float(v) for v in value.split(","))
     falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed, tile_changes=changes,
                           seen_pit_depth=a.seen_pit_depth, maps_floor=a.maps_floor,
-                          maps_pit_value=a.maps_pit_value)
+                          maps_pit_value=a.maps_pit_value, gt_map=a.gt_map)
     print(f"{a.terrain} level {a.level}: {len(falls)} of {n} robots fell")
     causes = Counter("+".join(f["causes"]) or "?" for f in falls)
     for c, k in causes.most_common():
@@ -120,6 +135,7 @@ def main() -> None:
     if falls:
         prog = sorted(f["progress_m"] for f in falls)
         print(f"  progress at the fall [m]: min {prog[0]:.2f}  median {prog[len(prog) // 2]:.2f}  max {prog[-1]:.2f}")
+        print("  falls per tile: " + ", ".join(f"tile {t}: {k}" for t, k in sorted(Counter(f["tile"] for f in falls).items())))
         print("  robot step progress  y      z     roll   pitch  feet_dy (FL FR RL RR)      feet_z      feet progress")
         for f in falls[:30]:
             print(f"  {f['robot']:5d} {f['step']:4d} {f['progress_m']:6.2f} {f['y']:6.3f} {f['z']:5.2f} "

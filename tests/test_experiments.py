@@ -243,3 +243,69 @@ def test_set_config_script_changes_run_time_settings_and_refuses_the_architectur
         assert sc.main([str(src), str(tmp_path / "c.pt"), item]) == 2
         assert needle in capsys.readouterr().err
     assert not (tmp_path / "c.pt").exists()
+
+
+def test_depth_blind_mae_script_is_the_pit_share_times_the_depth_error_and_splits_sweeps_by_depth(tmp_path, capsys):
+    """``scripts/depth_blind_mae.py``: a map exact but for the pits' depth (each reads the middle of Appendix B's
+    range) errs by |d - 0.5| on exactly the eval's pit cells; and a sweep's per-tile MAE is split by pit depth."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "depth_blind_mae.py"
+    spec = importlib.util.spec_from_file_location("depth_blind_mae", path)
+    db = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(db)
+    flat = db.depth_blind_mae("gaps", 0, tiles=2, step_m=0.5)
+    deep = db.depth_blind_mae("balance_beams", 9, tiles=2, step_m=0.5)
+    assert 0.0 < flat["pit_share"] < deep["pit_share"] < 1.0  # a level-9 beam is mostly pit, level-0 gaps not
+    for r in (flat, deep):
+        assert r["guess_m"] == pytest.approx(0.5)
+        # every pit cell errs by at most 0.2 m (depths 0.3-0.7), and the expectation is share x 0.1 m
+        assert 0.0 < r["depth_blind_mae_cm"] <= 20.0 * r["pit_share"] + 1e-6
+        assert r["expected_cm"] == pytest.approx(10.0 * r["pit_share"])
+
+    def report(name, maes):  # one cell, tiles with pits 0.35 / 0.5 / 0.65 m deep
+        tiles = {str(i): {"robots": 5, "success_rate": 1.0, "pit_depth": d, "mae_cm": m}
+                 for i, (d, m) in enumerate(zip((0.35, 0.5, 0.65), maes))}
+        (tmp_path / name).write_text(json.dumps({"results": [{"terrain": "gaps", "level": 3, "per_tile": tiles}]}))
+        return str(tmp_path / name)
+
+    split = db.mae_by_depth([report("a.json", (4.0, 5.0, 9.0))])
+    assert split["gaps"] == {"< 0.4": -2.0, "0.4-0.6": -1.0, "> 0.6": 3.0, "n": 3}
+    assert db.main(["--levels", "0", "--tiles", "2", "--sweep", report("b.json", (6.0, 6.0, 6.0)),
+                    "--out", str(tmp_path / "o.json")]) == 0
+    out = capsys.readouterr().out
+    assert "mean over the five types at level 0" in out and "| gaps | 3 | +0.00 | +0.00 | +0.00 |" in out
+    assert len(json.loads((tmp_path / "o.json").read_text())["depth_blind"]) == 5
+
+
+def test_fall_causes_script_names_each_falls_tile_and_refuses_the_gt_map_without_a_reconstructor(tmp_path, capsys):
+    """``scripts/fall_causes.py``: each fall carries the tile it happened on; ``--gt-map`` is refused, with the
+    reason, for a policy that has no reconstructor to replace."""
+    import importlib.util
+    from pathlib import Path
+
+    from sparsewalk.algo.actor_critic import actor_critic_for
+    from sparsewalk.config import get_preset
+    from sparsewalk.env.observations import obs_dims
+    from sparsewalk.train import checkpoint as ckpt
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "fall_causes.py"
+    spec = importlib.util.spec_from_file_location("fall_causes", path)
+    fc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fc)
+    cfg = get_preset("hmap_gt")
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, actor_hidden=(16,), critic_hidden=(16,)))
+    torch.manual_seed(0)
+    pol = actor_critic_for(cfg, *obs_dims(cfg.env))
+    with torch.no_grad():  # large random actions: the robots fall within the first seconds
+        for p in pol.parameters():
+            p.mul_(40.0)
+    src = tmp_path / "p.pt"
+    ckpt.save(src, {"config": cfg.to_dict(), "iteration": 1, "env_steps": 1, "wall_time": 0.0, "policy": pol.state_dict()})
+    falls, n = fc.fall_table(str(src), "gaps", 0, robots=4, tiles=2, seed=1)
+    assert n == 4 and 1 <= len(falls) <= 4
+    for f in falls:
+        assert f["tile"] in (0, 1) and f["causes"] and f["step"] >= 1
+    with pytest.raises(ValueError, match="terrain reconstructor"):
+        fc.fall_table(str(src), "gaps", 0, robots=2, tiles=1, seed=1, gt_map=True)
