@@ -7,6 +7,29 @@ import pytest
 import torch
 
 
+def _script(name: str):
+    """The module of ``scripts/NAME.py``, loaded from the checkout."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _tiny_hmap_gt():
+    """The ``hmap_gt`` config with 16-unit networks, and an actor-critic of it."""
+    from sparsewalk.algo.actor_critic import actor_critic_for
+    from sparsewalk.config import get_preset
+    from sparsewalk.env.observations import obs_dims
+
+    cfg = get_preset("hmap_gt")
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, actor_hidden=(16,), critic_hidden=(16,)))
+    return cfg, actor_critic_for(cfg, *obs_dims(cfg.env))
+
+
 def test_tiny_suite_runs_skips_done_runs_and_reports(tmp_path, capsys):
     from sparsewalk.cli import main
 
@@ -181,13 +204,7 @@ def test_the_campaign_preset_is_the_winning_recipe():
 
 
 def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tmp_path, capsys):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "compare_sweeps.py"
-    spec = importlib.util.spec_from_file_location("compare_sweeps", path)
-    cs = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(cs)
+    cs = _script("compare_sweeps")
     from sparsewalk.config import SWEEP_TYPES as types
 
     def sweep(name, seed, low):
@@ -215,21 +232,10 @@ def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tm
 def test_set_config_script_changes_run_time_settings_and_refuses_the_architecture(tmp_path, capsys):
     """``scripts/set_config.py``: a copy with the named values changed (checked as for training), the weights
     untouched; architecture fields, unknown keys and bad values are refused with what is allowed."""
-    import importlib.util
-    from pathlib import Path
-
-    from sparsewalk.algo.actor_critic import actor_critic_for
-    from sparsewalk.config import get_preset
-    from sparsewalk.env.observations import obs_dims
     from sparsewalk.train import checkpoint as ckpt
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "set_config.py"
-    spec = importlib.util.spec_from_file_location("set_config", path)
-    sc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(sc)
-    cfg = get_preset("hmap_gt")
-    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, actor_hidden=(16,), critic_hidden=(16,)))
-    pol = actor_critic_for(cfg, *obs_dims(cfg.env))
+    sc = _script("set_config")
+    cfg, pol = _tiny_hmap_gt()
     src, dst = tmp_path / "a.pt", tmp_path / "b.pt"
     ckpt.save(src, {"config": cfg.to_dict(), "iteration": 3, "env_steps": 7, "wall_time": 0.0, "policy": pol.state_dict()})
     assert sc.main([str(src), str(dst), "env.obs.heightmap_floor=-0.42", "env.obs.heightmap_pit_value=-1.0"]) == 0
@@ -248,13 +254,7 @@ def test_set_config_script_changes_run_time_settings_and_refuses_the_architectur
 def test_depth_blind_mae_script_is_the_pit_share_times_the_depth_error_and_splits_sweeps_by_depth(tmp_path, capsys):
     """``scripts/depth_blind_mae.py``: a map exact but for the pits' depth (each reads the middle of Appendix B's
     range) errs by |d - 0.5| on exactly the eval's pit cells; and a sweep's per-tile MAE is split by pit depth."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "depth_blind_mae.py"
-    spec = importlib.util.spec_from_file_location("depth_blind_mae", path)
-    db = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(db)
+    db = _script("depth_blind_mae")
     flat = db.depth_blind_mae("gaps", 0, tiles=2, step_m=0.5)
     deep = db.depth_blind_mae("balance_beams", 9, tiles=2, step_m=0.5)
     assert 0.0 < flat["pit_share"] < deep["pit_share"] < 1.0  # a level-9 beam is mostly pit, level-0 gaps not
@@ -282,22 +282,11 @@ def test_depth_blind_mae_script_is_the_pit_share_times_the_depth_error_and_split
 def test_fall_causes_script_names_each_falls_tile_and_refuses_the_gt_map_without_a_reconstructor(tmp_path, capsys):
     """``scripts/fall_causes.py``: each fall carries the tile it happened on; ``--gt-map`` is refused, with the
     reason, for a policy that has no reconstructor to replace."""
-    import importlib.util
-    from pathlib import Path
-
-    from sparsewalk.algo.actor_critic import actor_critic_for
-    from sparsewalk.config import get_preset
-    from sparsewalk.env.observations import obs_dims
     from sparsewalk.train import checkpoint as ckpt
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "fall_causes.py"
-    spec = importlib.util.spec_from_file_location("fall_causes", path)
-    fc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fc)
-    cfg = get_preset("hmap_gt")
-    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, actor_hidden=(16,), critic_hidden=(16,)))
+    fc = _script("fall_causes")
     torch.manual_seed(0)
-    pol = actor_critic_for(cfg, *obs_dims(cfg.env))
+    cfg, pol = _tiny_hmap_gt()
     with torch.no_grad():  # large random actions: the robots fall within the first seconds
         for p in pol.parameters():
             p.mul_(40.0)
