@@ -21,6 +21,7 @@ from collections import defaultdict
 
 import torch
 
+
 def depth_blind_mae(terrain: str, level: int, tiles: int = 8, seed: int = 11, step_m: float = 0.1,
                     base_z: float = 0.28) -> dict:
     """Pit share and depth-blind MAE [cm] of H^b along ``tiles`` of Appendix B's ``terrain`` at ``level``."""
@@ -86,9 +87,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {r['terrain']} | {r['level']} | {r['pit_share']:.2f} | {r['depth_blind_mae_cm']:.2f} | "
               f"{r['expected_cm']:.2f} |")
     for lv in a.levels:
-        m = [r[k] for r in rows if r["level"] == lv for k in ("depth_blind_mae_cm", "expected_cm")]
-        print(f"mean over the five types at level {lv}: {sum(m[0::2]) / len(m[0::2]):.2f} cm on these tiles, "
-              f"{sum(m[1::2]) / len(m[1::2]):.2f} cm expected")
+        at = [r for r in rows if r["level"] == lv]
+        tiles_cm, expected_cm = (sum(r[k] for r in at) / len(at) for k in ("depth_blind_mae_cm", "expected_cm"))
+        print(f"mean over the five types at level {lv}: {tiles_cm:.2f} cm on these tiles, "
+              f"{expected_cm:.2f} cm expected")
     split = mae_by_depth(a.sweep) if a.sweep else {}
     if split:
         print("\n| terrain | tiles | pits < 0.4 m | 0.4-0.6 m | > 0.6 m |  (per-tile MAE minus its cell's mean [cm])")

@@ -135,7 +135,8 @@ def main() -> None:
     if falls:
         prog = sorted(f["progress_m"] for f in falls)
         print(f"  progress at the fall [m]: min {prog[0]:.2f}  median {prog[len(prog) // 2]:.2f}  max {prog[-1]:.2f}")
-        print("  falls per tile: " + ", ".join(f"tile {t}: {k}" for t, k in sorted(Counter(f["tile"] for f in falls).items())))
+        per_tile = sorted(Counter(f["tile"] for f in falls).items())
+        print("  falls per tile: " + ", ".join(f"tile {t}: {k}" for t, k in per_tile))
         print("  robot step progress  y      z     roll   pitch  feet_dy (FL FR RL RR)      feet_z      feet progress")
         for f in falls[:30]:
             print(f"  {f['robot']:5d} {f['step']:4d} {f['progress_m']:6.2f} {f['y']:6.3f} {f['z']:5.2f} "

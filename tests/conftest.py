@@ -113,3 +113,19 @@ def caster_case():
         return clean, cam, tiles, qpos, rng
 
     return make
+
+
+@pytest.fixture
+def load_script():
+    """A loader of ``scripts/NAME.py`` from the checkout (the scripts are not a package): ``load_script(NAME)``."""
+    import importlib.util
+    from pathlib import Path
+
+    def load(name: str):
+        path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+
+    return load

@@ -7,18 +7,6 @@ import pytest
 import torch
 
 
-def _script(name: str):
-    """The module of ``scripts/NAME.py``, loaded from the checkout."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _tiny_hmap_gt():
     """The ``hmap_gt`` config with 16-unit networks, and an actor-critic of it."""
     from sparsewalk.algo.actor_critic import actor_critic_for
@@ -158,14 +146,8 @@ def test_tiny_referee_trains_both_ppos_evaluates_and_plots(tmp_path, capsys):
     assert "allowed 'flat_blind'" in capsys.readouterr().err
 
 
-def test_learning_comparison_script_trains_resumes_and_plots(tmp_path):
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "learning_comparison.py"
-    spec = importlib.util.spec_from_file_location("learning_comparison", path)
-    lc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(lc)
+def test_learning_comparison_script_trains_resumes_and_plots(tmp_path, load_script):
+    lc = load_script("learning_comparison")
     out = tmp_path / "cmp"
     base = "--preset flat_blind --env.num-envs 4 --ppo.num-steps 4 --ppo.minibatches 2 --quiet"
     args = ["--out", str(out), "--budget", "32", "--base", base, "--run", "one=--ppo.epochs 1",
@@ -203,8 +185,8 @@ def test_the_campaign_preset_is_the_winning_recipe():
     assert get_preset("hmap_gt").env.curriculum.adaptive_types == 0.0 and get_preset("hmap_gt").ppo.epochs == 5
 
 
-def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tmp_path, capsys):
-    cs = _script("compare_sweeps")
+def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tmp_path, load_script, capsys):
+    cs = load_script("compare_sweeps")
     from sparsewalk.config import SWEEP_TYPES as types
 
     def sweep(name, seed, low):
@@ -229,12 +211,12 @@ def test_compare_sweeps_script_summarises_each_sweep_and_warns_on_other_tiles(tm
         cs.main([f"x={tmp_path / 'missing.json'}"])
 
 
-def test_set_config_script_changes_run_time_settings_and_refuses_the_architecture(tmp_path, capsys):
+def test_set_config_script_changes_run_time_settings_and_refuses_the_architecture(tmp_path, load_script, capsys):
     """``scripts/set_config.py``: a copy with the named values changed (checked as for training), the weights
     untouched; architecture fields, unknown keys and bad values are refused with what is allowed."""
     from sparsewalk.train import checkpoint as ckpt
 
-    sc = _script("set_config")
+    sc = load_script("set_config")
     cfg, pol = _tiny_hmap_gt()
     src, dst = tmp_path / "a.pt", tmp_path / "b.pt"
     ckpt.save(src, {"config": cfg.to_dict(), "iteration": 3, "env_steps": 7, "wall_time": 0.0, "policy": pol.state_dict()})
@@ -251,10 +233,10 @@ def test_set_config_script_changes_run_time_settings_and_refuses_the_architectur
     assert not (tmp_path / "c.pt").exists()
 
 
-def test_depth_blind_mae_script_is_the_pit_share_times_the_depth_error_and_splits_sweeps_by_depth(tmp_path, capsys):
+def test_depth_blind_mae_script_is_the_pit_share_times_the_depth_error_and_splits_sweeps_by_depth(tmp_path, load_script, capsys):
     """``scripts/depth_blind_mae.py``: a map exact but for the pits' depth (each reads the middle of Appendix B's
     range) errs by |d - 0.5| on exactly the eval's pit cells; and a sweep's per-tile MAE is split by pit depth."""
-    db = _script("depth_blind_mae")
+    db = load_script("depth_blind_mae")
     flat = db.depth_blind_mae("gaps", 0, tiles=2, step_m=0.5)
     deep = db.depth_blind_mae("balance_beams", 9, tiles=2, step_m=0.5)
     assert 0.0 < flat["pit_share"] < deep["pit_share"] < 1.0  # a level-9 beam is mostly pit, level-0 gaps not
@@ -279,12 +261,12 @@ def test_depth_blind_mae_script_is_the_pit_share_times_the_depth_error_and_split
     assert len(json.loads((tmp_path / "o.json").read_text())["depth_blind"]) == 5
 
 
-def test_fall_causes_script_names_each_falls_tile_and_refuses_the_gt_map_without_a_reconstructor(tmp_path, capsys):
+def test_fall_causes_script_names_each_falls_tile_and_refuses_the_gt_map_without_a_reconstructor(tmp_path, load_script, capsys):
     """``scripts/fall_causes.py``: each fall carries the tile it happened on; ``--gt-map`` is refused, with the
     reason, for a policy that has no reconstructor to replace."""
     from sparsewalk.train import checkpoint as ckpt
 
-    fc = _script("fall_causes")
+    fc = load_script("fall_causes")
     torch.manual_seed(0)
     cfg, pol = _tiny_hmap_gt()
     with torch.no_grad():  # large random actions: the robots fall within the first seconds

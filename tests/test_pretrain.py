@@ -409,17 +409,11 @@ def test_pretrain_recon_edge_weight_is_written_into_the_students_config_and_refu
         dataclasses.replace(small["cfg"].model, recon_edge_weight=-1.0)
 
 
-def test_map_error_layout_script_agrees_with_the_reconstructors_mae_and_plots(small, tmp_path):
-    import importlib.util
-    from pathlib import Path
-
+def test_map_error_layout_script_agrees_with_the_reconstructors_mae_and_plots(small, tmp_path, load_script):
     from sparsewalk.models.paper import PaperPolicy
     from sparsewalk.train.pretrain import evaluate_reconstructor
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "map_error_layout.py"
-    spec = importlib.util.spec_from_file_location("map_error_layout", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("map_error_layout")
     torch.manual_seed(0)
     pol = PaperPolicy.from_config(small["cfg"])
     rec, envs = small["rec"], torch.arange(5)
