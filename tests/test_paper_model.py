@@ -433,6 +433,11 @@ def test_eval_of_a_paper_checkpoint_reports_mae(tiny_paper, capsys):
     assert len(per) == 2 and min(per) - 1e-6 <= mae <= max(per) + 1e-6
     # the signed error on footholds cannot exceed the mean absolute error in size
     assert abs(row["bias_foothold_cm"]) <= max(per) + 1e-6
+    # per tile too, each no larger than its tile's MAE, and the row's the cell-weighted mean of the tiles'
+    tiles = list(row["per_tile"].values())
+    assert all(abs(p["bias_foothold_cm"]) <= p["mae_cm"] + 1e-6 for p in tiles)
+    assert min(p["bias_foothold_cm"] for p in tiles) - 1e-6 <= row["bias_foothold_cm"] <= \
+        max(p["bias_foothold_cm"] for p in tiles) + 1e-6
     assert "Reconstruction bias" in open(f"{tiny_paper.train.run_dir}/cr.md").read()
     assert "mae_exact_cm" not in row  # exact maps: the one MAE is against the terrain already
 

@@ -10,7 +10,8 @@ nominal sensor model):
   robot succeeds or falls;
 - MAE (policies with a reconstructor): mean |H^refined - H^b| in cm over the steps of robots still crossing,
   overall and per tile; next to it, the signed error (bias) on foothold cells and on pit cells
-  (:func:`map_bias_sums`), which tells a map that is blurred toward the middle from one that is shifted. When
+  (:func:`map_bias_sums`), overall and per tile, which tells a map that is blurred toward the middle from one that
+  is shifted, and, against each tile's pit depth, one that reads every pit at one depth from a blurred one. When
   the maps show pits another way than the terrain (``env.obs.heightmap_floor`` / ``heightmap_pit_value``: a
   student trained on the campaign teacher's view), ``mae_exact_cm`` is the same error against the exact H^b, every
   pit at its depth, as the paper's Table 2 measures it.
@@ -192,6 +193,10 @@ def _row(out: dict, m: torch.Tensor, terrain: str, level: int, vx: float, seed: 
                        "pit_depth": float(pool.layouts[int(t)].pit_depth)}
         if mae_count[k].sum() > 0:
             per_tile[v]["mae_cm"] = 100.0 * float(mae_sum[k].sum() / mae_count[k].sum())
+        for c in ("foothold", "pit"):  # the signed error per tile: against its pit depth, what depth the map reads
+            cells = out["bias"][f"{c}_n"][m][k].sum()
+            if cells > 0:
+                per_tile[v][f"bias_{c}_cm"] = 100.0 * float(out["bias"][f"{c}_sum"][m][k].sum() / cells)
     total_td = float(out["touchdowns"][m].sum())
     return {
         "terrain": terrain, "level": level, "robots": n, "tiles": len(per_tile), "vx": vx, "seed": seed,
