@@ -10,7 +10,10 @@ from the ground-truth H^b along each track (no policy; the eval's pit-cell rule,
 
 With ``--sweep S.json [...]`` it also reads a depth student's sweep reports (``sparsewalk eval --terrain all``) and
 splits their per-tile MAE by the tile's pit depth, each relative to its cell's mean: a map that sees the depth has
-no trend, a blind one grows with |d - 0.5|, one that guesses shallow grows with d.
+no trend, a blind one grows with |d - 0.5|, one that guesses shallow grows with d. Where the reports carry the
+signed error per tile (``bias_pit_cm``, since session 37), it fits that error against the depth: a blind map's
+pit error grows 1 cm per cm of depth, a blurred one's by the share of the drop it smears, footholds going the other
+way.
 """
 from __future__ import annotations
 
@@ -70,6 +73,31 @@ def mae_by_depth(sweeps: list[str]) -> dict[str, dict[str, float]]:
             for t, bands in out.items()}
 
 
+def bias_vs_depth(sweeps: list[str]) -> dict[str, dict[str, float]]:
+    """Per type: the least-squares slope over tiles of the signed map error on pit cells and on foothold cells
+    against the tile's pit depth (cm per cm of depth, from reports whose tiles carry ``bias_pit_cm``), with the pit
+    error at 0.5 m. A map blind to the depth but sharp has a pit slope of 1 and a foothold slope of 0 (it reads
+    one depth for every tile); one that sees the depth has 0 and 0; a blurred one errs in proportion to the drop,
+    on both, in opposite signs (pits high, footholds low)."""
+    pts: dict[str, list[tuple[float, float, float]]] = defaultdict(list)
+    for path in sweeps:
+        for r in json.load(open(path))["results"]:
+            for v in r.get("per_tile", {}).values():
+                if "bias_pit_cm" in v and "bias_foothold_cm" in v:
+                    pts[r["terrain"]].append((100.0 * v["pit_depth"], v["bias_pit_cm"], v["bias_foothold_cm"]))
+    out = {}
+    for t, p in pts.items():
+        d = torch.tensor([x[0] for x in p], dtype=torch.float64)
+        if len(p) < 3 or float(d.std()) < 1.0:
+            continue
+        a = torch.stack([d - 50.0, torch.ones_like(d)], 1)
+        fit = lambda y: torch.linalg.lstsq(a, torch.tensor(y, dtype=torch.float64)[:, None]).solution[:, 0]  # noqa: E731
+        pit, foot = fit([x[1] for x in p]), fit([x[2] for x in p])
+        out[t] = {"tiles": len(p), "pit_slope": float(pit[0]), "pit_bias_at_50cm": float(pit[1]),
+                  "foothold_slope": float(foot[0]), "foothold_bias_at_50cm": float(foot[1])}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--levels", type=int, nargs="+", default=[5, 9])
@@ -98,9 +126,17 @@ def main(argv: list[str] | None = None) -> int:
         for t, v in split.items():
             cols = " | ".join(f"{v[b]:+.2f}" if b in v else "—" for b in ("< 0.4", "0.4-0.6", "> 0.6"))
             print(f"| {t} | {v['n']} | {cols} |")
+    slopes = bias_vs_depth(a.sweep) if a.sweep else {}
+    if slopes:
+        print("\n| terrain | tiles | pit error per cm of depth | pit error at 0.5 m [cm] | foothold error per cm | "
+              "foothold error at 0.5 m [cm] |\n| --- | --- | --- | --- | --- | --- |")
+        for t, v in slopes.items():
+            print(f"| {t} | {v['tiles']} | {v['pit_slope']:+.3f} | {v['pit_bias_at_50cm']:+.2f} | "
+                  f"{v['foothold_slope']:+.3f} | {v['foothold_bias_at_50cm']:+.2f} |")
     if a.out:
         with open(a.out, "w") as f:
-            json.dump({"depth_blind": rows, "mae_by_depth": split, "sweeps": a.sweep}, f, indent=1)
+            json.dump({"depth_blind": rows, "mae_by_depth": split, "bias_vs_depth": slopes, "sweeps": a.sweep}, f,
+                      indent=1)
     return 0
 
 

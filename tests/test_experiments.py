@@ -259,6 +259,13 @@ def test_depth_blind_mae_script_is_the_pit_share_times_the_depth_error_and_split
     out = capsys.readouterr().out
     assert "mean over the five types at level 0" in out and "| gaps | 3 | +0.00 | +0.00 | +0.00 |" in out
     assert len(json.loads((tmp_path / "o.json").read_text())["depth_blind"]) == 5
+    # the signed error per tile against its depth: a blind map (every pit read at 0.45 m) errs d - 45 cm on pits
+    tiles = {str(i): {"pit_depth": d, "mae_cm": 5.0, "bias_pit_cm": 100 * d - 45.0, "bias_foothold_cm": -1.0}
+             for i, d in enumerate((0.32, 0.4, 0.55, 0.68))}
+    (tmp_path / "c.json").write_text(json.dumps({"results": [{"terrain": "gaps", "level": 3, "per_tile": tiles}]}))
+    fit = db.bias_vs_depth([str(tmp_path / "c.json"), report("d.json", (1.0, 2.0, 3.0))])["gaps"]
+    assert fit["tiles"] == 4 and fit["pit_slope"] == pytest.approx(1.0) and fit["pit_bias_at_50cm"] == pytest.approx(5.0)
+    assert fit["foothold_slope"] == pytest.approx(0.0, abs=1e-9) and fit["foothold_bias_at_50cm"] == pytest.approx(-1.0)
 
 
 def test_fall_causes_script_names_each_falls_tile_and_refuses_the_gt_map_without_a_reconstructor(tmp_path, load_script, capsys):
