@@ -430,3 +430,60 @@ def test_map_error_layout_script_agrees_with_the_reconstructors_mae_and_plots(sm
         assert a["abs"].sum() >= a["signed"].abs().sum() - 1e-9
     mod.plot(acc, tmp_path / "layout.png", "test")
     assert (tmp_path / "layout.png").stat().st_size > 10_000
+
+
+def test_refine_capacity_script_replays_the_students_maps_and_its_arms_learn(small, load_script):
+    from sparsewalk.algo.actor_critic import mlp
+    from sparsewalk.models.paper import PaperPolicy, UNetRefine
+    from sparsewalk.train.pretrain import evaluate_reconstructor
+
+    mod = load_script("refine_capacity")
+    torch.manual_seed(0)
+    pol = PaperPolicy.from_config(small["cfg"])
+    rec = small["rec"]
+    rough, refined, z = mod.rough_and_refined(pol, rec, chunk=7)
+    assert rough.shape == refined.shape == rec.hb.shape and z.shape == (*rec.dones.shape, 128)
+    flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731
+    with torch.no_grad():  # z^depth is what the rough decoder reads
+        torch.testing.assert_close(pol.trcr.rough(flat(z).float()).view_as(flat(rough)), flat(rough).float(),
+                                   atol=3e-3, rtol=0)
+    # the replayed H^refined is the pretrain evaluation's, and the student's U-Net maps H^rough onto it
+    ref = evaluate_reconstructor(pol, rec, torch.arange(rec.dones.shape[1]))["val_mae"]
+    s = mod.scores(flat(refined), flat(rec.hb), batch=40)
+    assert s["mae_cm"] == pytest.approx(100 * ref, rel=2e-3)
+    torch.testing.assert_close(mod.apply(pol.trcr.refine, flat(rough)), flat(refined).float(), atol=2e-3, rtol=0)
+    # a fresh U-Net trained on (H^rough, H^b) fits them better than it did at its random start
+    net = UNetRefine(4)
+    before = mod.scores(mod.apply(net, flat(rough)), flat(rec.hb))["mae_cm"]
+    secs = mod.train_arm(net, flat(rough), flat(rec.hb), steps=60, batch=64, lr=3e-3, edge_weight=3.0,
+                         gen=torch.Generator().manual_seed(0))
+    assert secs > 0 and mod.scores(mod.apply(net, flat(rough)), flat(rec.hb))["mae_cm"] < before
+    # a rough decoder trained on z^depth reads the maps better than at its random start
+    dec = mlp(128, (32,), 561)
+    before = mod.scores(dec(flat(z).float()).detach().view_as(flat(rough)), flat(rec.hb))["mae_cm"]
+    mod.train_decoder(dec, flat(z), flat(rec.hb), steps=60, batch=64, lr=3e-3, edge_weight=3.0, loss="l1",
+                      gen=torch.Generator().manual_seed(0))
+    assert mod.scores(dec(flat(z).float()).detach().view_as(flat(rough)), flat(rec.hb))["mae_cm"] < before
+    # the command line: a U-Net arm and a decoder arm on a recording file, each scored in the written JSON
+    from sparsewalk.train import checkpoint as ckpt
+
+    ckpt.save(small["dir"] / "student.pt", {"config": small["cfg"].to_dict(), "iteration": 0, "env_steps": 0,
+                                            "wall_time": 0.0, "policy": pol.state_dict()})
+    torch.save(rec.state_dict(), small["dir"] / "rec.pt")
+    common = ["--checkpoint", str(small["dir"] / "student.pt"), "--recording", str(small["dir"] / "rec.pt"),
+              "--steps", "3", "--batch", "16", "--val-share", "0.2"]
+    with pytest.raises(SystemExit, match="no env held out"):  # one env a cell: nothing to hold out
+        mod.main(common + ["--out", str(small["dir"] / "x")])
+    common[3:4] = [str(small["dir"] / "rec.pt")] * 2  # two envs a cell: one of each held out
+    assert mod.main(common + ["--channels", "4", "--out", str(small["dir"] / "u")]) == 0
+    assert mod.main(common + ["--decoders", "own", "L1:32", "pool@32", "--out", str(small["dir"] / "d")]) == 0
+    u, d = (json.loads((small["dir"] / f"{n}.json").read_text())["rows"] for n in ("u", "d"))
+    assert {"own", "fresh C=4", "refined (the student's)"} <= set(u)
+    assert {"rough decoder own", "rough decoder L1:32", "rough decoder pool@32"} <= set(d) and "own" not in d
+    with pytest.raises(SystemExit, match="unknown input 'gru'"):
+        mod.main(common + ["--decoders", "gru@32", "--out", str(small["dir"] / "x")])
+    # the CNN's cut at its end is the features the memory reads
+    cut = mod.frame_features(pol, rec, "cnn")
+    torch.testing.assert_close(cut.float(), pol.trcr.cnn(rec.frames.float()), atol=2e-3, rtol=0)
+    assert mod.frame_features(pol, rec, "pool").shape == (len(rec.frames), 768)
+    assert all(r["mae_cm"] > 0 for r in (*u.values(), *d.values()))

@@ -426,15 +426,16 @@ class PaperPolicy(nn.Module):
                              depth_features: torch.Tensor) -> dict:
         """T-RCr alone over T steps (its own training: ``--model.trcr-epochs``, ``pretrain --stage
         reconstructor``): z^prop from the proprioception encoder without gradient, so only the reconstructor
-        learns. Inputs as :meth:`sequence`'s; returns 'rough', 'refined' (T, B, 33, 17) and 'state'. The same
-        maths as T calls of :meth:`step`, the decoders batched over T x B."""
+        learns. Inputs as :meth:`sequence`'s; returns 'rough', 'refined' (T, B, 33, 17), 'z' (T, B, 128) the
+        memory's outputs z^depth that the decoders read, and 'state'. The same maths as T calls of :meth:`step`,
+        the decoders batched over T x B."""
         T, B = history.shape[:2]
         keep = (1.0 - dones.float())[..., None]
         with torch.no_grad():
             _, z_prop, h_prop = self._prop_sequence(history, state["prop"], keep)
         z_mem, h_mem = self._memory_sequence(z_prop, depth_features, state["trcr"], keep)
         rough, refined = self.trcr.decode(z_mem.reshape(T * B, -1))
-        return {"rough": rough.view(T, B, *BODY_SHAPE), "refined": refined.view(T, B, *BODY_SHAPE),
+        return {"rough": rough.view(T, B, *BODY_SHAPE), "refined": refined.view(T, B, *BODY_SHAPE), "z": z_mem,
                 "state": {"prop": h_prop, "trcr": h_mem}}
 
     def value(self, critic_obs: torch.Tensor) -> torch.Tensor:
