@@ -36,7 +36,7 @@ from sparsewalk.eval.crossing import map_bias_sums
 from sparsewalk.eval.policy_io import load_policy
 from sparsewalk.models.paper import HIDDEN, UNetRefine
 from sparsewalk.sensors.heightmap import BODY_SHAPE
-from sparsewalk.train.pretrain import Recording, _held_out, _read_recording
+from sparsewalk.train.pretrain import Recording, recordings_held_out
 
 
 @torch.no_grad()
@@ -158,12 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     trcr = getattr(policy, "trcr", None)
     if trcr is None or trcr.refine is None:
         raise SystemExit(f"{a.checkpoint} has no refine decoder: allowed a depth student (model.refine on)")
-    recs = [_read_recording(p) for p in a.recording]
-    rec = recs[0] if len(recs) == 1 else Recording.concat(recs)
-    train_envs, val_envs = _held_out(rec, a.val_share)
-    if len(val_envs) == 0:
-        raise SystemExit(f"no env held out at --val-share {a.val_share}: allowed recordings with 2 or more envs in "
-                         "a recorded cell and a share above 0")
+    rec, train_envs, val_envs = recordings_held_out(a.recording, a.val_share)
     rough, refined, z = rough_and_refined(policy, rec)
     flat = lambda x, e: x[:, e].reshape(-1, *x.shape[2:])  # noqa: E731
     r_tr, g_tr = flat(rough, train_envs), flat(rec.hb, train_envs)

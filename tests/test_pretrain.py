@@ -472,7 +472,7 @@ def test_refine_capacity_script_replays_the_students_maps_and_its_arms_learn(sma
     torch.save(rec.state_dict(), small["dir"] / "rec.pt")
     common = ["--checkpoint", str(small["dir"] / "student.pt"), "--recording", str(small["dir"] / "rec.pt"),
               "--steps", "3", "--batch", "16", "--val-share", "0.2"]
-    with pytest.raises(SystemExit, match="no env held out"):  # one env a cell: nothing to hold out
+    with pytest.raises(ConfigError, match="no env held out"):  # one env a cell: nothing to hold out
         mod.main(common + ["--out", str(small["dir"] / "x")])
     common[3:4] = [str(small["dir"] / "rec.pt")] * 2  # two envs a cell: one of each held out
     assert mod.main(common + ["--channels", "4", "--out", str(small["dir"] / "u")]) == 0
@@ -487,3 +487,24 @@ def test_refine_capacity_script_replays_the_students_maps_and_its_arms_learn(sma
     torch.testing.assert_close(cut.float(), pol.trcr.cnn(rec.frames.float()), atol=2e-3, rtol=0)
     assert mod.frame_features(pol, rec, "pool").shape == (len(rec.frames), 768)
     assert all(r["mae_cm"] > 0 for r in (*u.values(), *d.values()))
+
+
+def test_depth_cnn_probe_pairs_each_frame_with_its_first_step_and_both_cnns_learn(small, load_script):
+    mod = load_script("depth_cnn_probe")
+    rec = small["rec"]
+    idx, t, n = mod.frame_pairs(rec)
+    assert len(idx) == len(rec.frame.unique())
+    for f, ti, ni in zip(idx.tolist(), t.tolist(), n.tolist()):  # the first step that shows each pair
+        assert rec.frame[ti, ni] == f and not (rec.frame[:ti] == f).any()
+    for kind in ("paper", "fine"):
+        net = mod.probe(kind, *rec.frames.shape[1:])
+        assert net(rec.frames[:3].float()).shape == (3, (33 - mod.SEEN_FROM_ROW) * 17)
+    assert mod.SEEN_FROM_ROW == 20  # x = -0.5 + 0.05 * 20 = 0.5 m
+    torch.save(rec.state_dict(), small["dir"] / "rec.pt")
+    args = ["--steps", "2", "--batch", "4", "--out", str(small["dir"] / "p")]
+    with pytest.raises(ConfigError, match="no env held out"):  # one env a cell: nothing to hold out
+        mod.main(["--recording", str(small["dir"] / "rec.pt")] + args)
+    assert mod.main(["--recording", str(small["dir"] / "rec.pt"), str(small["dir"] / "rec.pt")] + args) == 0
+    rows = json.loads((small["dir"] / "p.json").read_text())["rows"]
+    assert set(rows) == {"paper", "fine"} and all(0 < r["mae_cm"] < 200 for r in rows.values())
+    assert rows["fine"]["params"] > rows["paper"]["params"]

@@ -326,6 +326,18 @@ def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_en
         trcr.eval()
 
 
+def recordings_held_out(paths: list[str], val_share: float) -> tuple[Recording, torch.Tensor, torch.Tensor]:
+    """The recordings at ``paths`` side by side (:meth:`Recording.concat`), with (train env ids, held-out env ids) as
+    :func:`_held_out` splits them; refuses a split that holds no env out."""
+    recs = [_read_recording(p) for p in paths]
+    rec = recs[0] if len(recs) == 1 else Recording.concat(recs)
+    train_envs, val_envs = _held_out(rec, val_share)
+    if len(val_envs) == 0:
+        raise ConfigError(f"no env held out at a held-out share of {val_share}: allowed recordings with 2 or more envs "
+                          "in a recorded cell and a share above 0")
+    return rec, train_envs, val_envs
+
+
 def _per_cell(rec: Recording, envs: torch.Tensor, err: torch.Tensor) -> dict[str, float]:
     cells = {}
     for c in rec.cell[envs].unique().tolist():
