@@ -36,7 +36,7 @@ from sparsewalk.eval.crossing import map_bias_sums
 from sparsewalk.eval.policy_io import load_policy
 from sparsewalk.models.paper import HIDDEN, UNetRefine
 from sparsewalk.sensors.heightmap import BODY_SHAPE
-from sparsewalk.train.pretrain import Recording, recordings_held_out
+from sparsewalk.train.pretrain import Recording, recordings_held_out, replay_sequence
 
 
 @torch.no_grad()
@@ -48,13 +48,10 @@ def rough_and_refined(policy, rec: Recording, chunk: int = 24) -> tuple[torch.Te
     rough = torch.empty(T, N, *rec.hb.shape[2:], dtype=torch.float16)
     refined = torch.empty_like(rough)
     z = torch.empty(T, N, HIDDEN, dtype=torch.float16)
-    state = {"prop": torch.zeros(N, HIDDEN), "trcr": torch.zeros(N, HIDDEN)}
+    state, envs = {"prop": torch.zeros(N, HIDDEN), "trcr": torch.zeros(N, HIDDEN)}, torch.arange(N)
     for t0 in range(0, T, chunk):
         t1 = min(T, t0 + chunk)
-        idx = rec.frame[t0:t1]
-        uniq, inv = torch.unique(idx, return_inverse=True)
-        feats = policy.trcr.cnn(rec.frames[uniq].float())[inv]
-        out = policy.reconstruct_sequence(rec.history[t0:t1].float(), state, rec.dones[t0:t1], feats)
+        out = replay_sequence(policy, rec, envs, t0, t1, state)
         rough[t0:t1], refined[t0:t1], z[t0:t1] = out["rough"].half(), out["refined"].half(), out["z"].half()
         state = out["state"]
     return rough, refined, z
@@ -62,8 +59,8 @@ def rough_and_refined(policy, rec: Recording, chunk: int = 24) -> tuple[torch.Te
 
 CNN_LAYERS = {"cnn": 8, "pool": 3}
 """Depth-CNN outputs a decoder arm may read beside z^depth: ``cnn`` its output (64 x 1 x 2 = 128 values, what the
-memory reads), ``pool`` the first convolution after its max-pool and ELU (32 x 4 x 6 = 768 values, before the two
-stride-2 convolutions); the number is how many of the CNN's modules run."""
+memory reads), ``pool`` the first convolution's output after the max-pool and ELU (32 x 4 x 6 = 768 values, before
+the two stride-2 convolutions); the number is how many of the CNN's modules run."""
 
 
 @torch.no_grad()

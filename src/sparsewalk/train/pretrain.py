@@ -206,16 +206,20 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
                      teacher_mu, next_obs, foot)
 
 
-def _replay(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, h_prop: torch.Tensor,
-            h: torch.Tensor):
-    """T-RCr over steps [t0, t1) of ``envs`` from the states (h_prop, h): (rough, refined) (T', B, 33, 17) and
-    the states after t1 - 1 (:meth:`PaperPolicy.reconstruct_sequence`: z^prop without gradient, the proprioception
-    encoder is not trained here), each recorded depth pair through the CNN once."""
+def replay_sequence(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, state: dict[str, torch.Tensor]):
+    """T-RCr over steps [t0, t1) of ``envs`` from ``state`` ({"prop", "trcr"}): the output of
+    :meth:`PaperPolicy.reconstruct_sequence` ('rough', 'refined', 'z', 'state'; z^prop without gradient, the
+    proprioception encoder is not trained here), each recorded depth pair through the CNN once."""
     idx = rec.frame[t0:t1, envs]
     uniq, inv = torch.unique(idx, return_inverse=True)
     feats = policy.trcr.cnn(rec.frames[uniq].float())[inv]  # (T', B, F)
-    out = policy.reconstruct_sequence(rec.history[t0:t1, envs].float(), {"prop": h_prop, "trcr": h},
-                                      rec.dones[t0:t1, envs], feats)
+    return policy.reconstruct_sequence(rec.history[t0:t1, envs].float(), state, rec.dones[t0:t1, envs], feats)
+
+
+def _replay(policy, rec: Recording, envs: torch.Tensor, t0: int, t1: int, h_prop: torch.Tensor,
+            h: torch.Tensor):
+    """:func:`replay_sequence` as (rough, refined) (T', B, 33, 17) and the states (h_prop, h) after t1 - 1."""
+    out = replay_sequence(policy, rec, envs, t0, t1, {"prop": h_prop, "trcr": h})
     return out["rough"], out["refined"], out["state"]["prop"], out["state"]["trcr"]
 
 
