@@ -1,15 +1,17 @@
 """Forward + backward time of each block of the paper's model at one batch size (CPU).
 
-    python benchmarks/bench_modules.py [--batch 1536] [--threads 2]
+    python benchmarks/bench_modules.py [--batch 1536] [--threads 2] [--depth-cnn paper fine]
 
-Prints one line per block (median of 3 runs after a warm-up) and the U-Net refine decoder at several widths,
-then the time of one optimiser step on a replayed minibatch of T = 24 steps x batch / 24 envs: the joint step
-on every loss (the paper's update) against a T-RCr-only step (``--model.trcr-epochs``).
+Prints one line per block (median of 3 runs after a warm-up), with the depth CNNs of ``--model.depth-cnn`` and the
+U-Net refine decoder at several widths, then the time of one optimiser step on a replayed minibatch of T = 24 steps x
+batch / 24 envs: the joint step on every loss (the paper's update) against a T-RCr-only step
+(``--model.trcr-epochs``), for each of ``--depth-cnn``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
 
@@ -18,7 +20,7 @@ import torch
 from sparsewalk.algo.actor_critic import mlp
 from sparsewalk.algo.paper_ppo import PaperPPO, SequenceStorage
 from sparsewalk.config import get_preset
-from sparsewalk.models.paper import DepthCNN, Fusion, MapEncoder, PaperPolicy, UNetRefine
+from sparsewalk.models.paper import DEPTH_CNNS, DepthCNN, Fusion, MapEncoder, PaperPolicy, UNetRefine
 
 
 def timed(module: torch.nn.Module, *inputs: torch.Tensor, repeats: int = 3) -> tuple[float, float]:
@@ -40,11 +42,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=1536)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--depth-cnn", nargs="+", default=["paper", "fine"], choices=sorted(DEPTH_CNNS),
+                    help="T-RCr's depth CNNs of the minibatch steps")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     B = a.batch
     blocks = {
         "depth CNN (B/5 frame pairs)": (DepthCNN(), torch.randn(B // 5, 2, 58, 87)),
+        "depth CNN 'mid'": (DepthCNN(kind="mid"), torch.randn(B // 5, 2, 58, 87)),
+        "depth CNN 'fine'": (DepthCNN(kind="fine"), torch.randn(B // 5, 2, 58, 87)),
         "map encoder CNN": (MapEncoder(), torch.randn(B, 33, 17)),
         "fusion (46 tokens)": (Fusion(), torch.randn(B, 128), torch.randn(B, 45, 64)),
         "rough decoder MLP": (mlp(128, (128, 256), 561), torch.randn(B, 128)),
@@ -58,14 +64,16 @@ def main() -> None:
         f, b = timed(module, *inputs)
         print(f"{name:30s} {f:8.1f} {b:8.1f}")
     print("one optimiser step on a replayed minibatch, ms, median of 5:")
-    for name, ms in minibatch_steps(B).items():
-        print(f"{name:30s} {ms:8.1f}")
+    for kind in a.depth_cnn:
+        for name, ms in minibatch_steps(B, kind).items():
+            print(f"{name + f' ({kind} CNN)':30s} {ms:8.1f}")
 
 
-def minibatch_steps(batch: int, T: int = 24, repeats: int = 5) -> dict[str, float]:
+def minibatch_steps(batch: int, depth_cnn: str = "paper", T: int = 24, repeats: int = 5) -> dict[str, float]:
     """Median ms of one joint step and of one T-RCr-only step over T steps of batch // T envs (random data,
-    a new camera frame every 5 steps as at 10 Hz)."""
+    a new camera frame every 5 steps as at 10 Hz), with T-RCr's depth CNN ``depth_cnn``."""
     cfg = get_preset("proposed")
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, depth_cnn=depth_cnn))
     torch.manual_seed(0)
     pol = PaperPolicy.from_config(cfg)
     N = max(1, batch // T)

@@ -4,8 +4,9 @@ Adam steps on a recording's frames (``sparsewalk pretrain --recording``), scored
 
     python scripts/depth_cnn_probe.py --recording REC.pt --steps 2000 --out PREFIX
 
-Arms: ``paper`` (Table 5's CNN as :class:`DepthCNN` reads it: a stride-4 convolution and a stride-4 max-pool, 128
-values) and ``fine`` (four convolutions of stride 2, 64 x 4 x 6 = 1536 values), each followed by the same MLP head
+Arms: T-RCr's depth CNNs (``--model.depth-cnn``, :data:`DEPTH_CNNS`): ``paper`` (Table 5's as :class:`DepthCNN` reads
+it: a stride-4 convolution and a stride-4 max-pool, 128 values), ``mid`` (a stride-2 convolution in place of the
+max-pool, 384 values) and ``fine`` (four convolutions of stride 2, 1536 values), each followed by the same MLP head
 [256] to the 13 x 17 cells. Each frame pair is paired with H^b of the first step it was shown. The loss is L1 on
 those cells. Writes PREFIX.json. A lower MAE of ``fine`` at the same steps says the paper's early downsampling loses
 detail that one frame pair holds; the same MAE says the frames are the limit.
@@ -21,7 +22,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from sparsewalk.models.paper import DepthCNN
+from sparsewalk.models.paper import DEPTH_CNNS, DepthCNN
 from sparsewalk.sensors.heightmap import BODY_RES, BODY_SHAPE, BODY_X
 from sparsewalk.train.pretrain import recordings_held_out
 
@@ -29,22 +30,9 @@ SEEN_FROM_ROW = round((0.5 - BODY_X[0]) / BODY_RES)
 """The first row of H^b at x >= 0.5 m ahead of the base: nearer cells are below the camera's view."""
 
 
-class FineCNN(nn.Module):
-    """(B, 2, 58, 87) -> (B, 1536): four 3 x 3 (the first 5 x 5) convolutions of stride 2, ELU after each."""
-
-    def __init__(self, frames: int = 2) -> None:
-        super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(frames, 32, 5, 2, 2), nn.ELU(), nn.Conv2d(32, 64, 3, 2, 1), nn.ELU(),
-                                 nn.Conv2d(64, 64, 3, 2, 1), nn.ELU(), nn.Conv2d(64, 64, 3, 2, 1), nn.ELU(),
-                                 nn.Flatten())
-
-    def forward(self, depth: torch.Tensor) -> torch.Tensor:
-        return self.net(depth)
-
-
 def probe(kind: str, frames: int, height: int, width: int) -> nn.Module:
-    """A CNN of ``kind`` ('paper' / 'fine') and an MLP head to the seen rows of H^b."""
-    cnn = DepthCNN(frames, height, width) if kind == "paper" else FineCNN(frames)
+    """A depth CNN of ``kind`` (a key of :data:`DEPTH_CNNS`) and an MLP head to the seen rows of H^b."""
+    cnn = DepthCNN(frames, height, width, kind)
     with torch.no_grad():
         dim = cnn(torch.zeros(1, frames, height, width)).shape[-1]
     cells = (BODY_SHAPE[0] - SEEN_FROM_ROW) * BODY_SHAPE[1]
@@ -65,7 +53,7 @@ def frame_pairs(rec) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--recording", nargs="+", required=True, help="recordings of equal length (sparsewalk pretrain)")
-    ap.add_argument("--arms", nargs="+", default=["paper", "fine"], choices=["paper", "fine"])
+    ap.add_argument("--arms", nargs="+", default=["paper", "fine"], choices=sorted(DEPTH_CNNS))
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--lr", type=float, default=1e-3, help="Adam's rate at the start (cosine decay to 0)")

@@ -55,6 +55,11 @@ def test_every_preset_sets_its_published_run_length():
 def test_table5_cnn_shapes():
     assert DepthCNN(2, 58, 87)(torch.zeros(3, 2, 58, 87)).shape == (3, 128)
     assert DepthCNN().out_dim == 128
+    for kind, dim in (("mid", 64 * 2 * 3), ("fine", 64 * 4 * 6)):  # no stride-4 max-pool: more cells kept
+        cnn = DepthCNN(2, 58, 87, kind)
+        assert cnn(torch.zeros(3, 2, 58, 87)).shape == (3, dim) and cnn.out_dim == dim
+    with pytest.raises(ValueError, match="unknown depth CNN 'coarse': one of"):
+        DepthCNN(kind="coarse")
     assert MapEncoder()(torch.zeros(3, 33, 17)).shape == (3, 45, 64)  # 45 tokens, one per local zone
     u = UNetRefine(8)
     x = torch.randn(3, 33, 17)
@@ -259,7 +264,7 @@ def test_trcr_epochs_need_a_reconstructor():
 
 
 @pytest.mark.parametrize("kw", [{}, {"map_source": "ground_truth"}, {"map_source": "depth_gru"}, {"refine": False},
-                                {"trcr_memory": "mlp"}, {"trcr_proprio": False}])
+                                {"trcr_memory": "mlp"}, {"trcr_proprio": False}, {"depth_cnn": "fine"}])
 def test_sequence_equals_step_by_step(kw):
     """PaperPolicy.sequence (the replay: only the GRUs step by step) is the same maths as T calls of step with the
     states zeroed after each episode end, the latent's sampled noise included."""

@@ -409,6 +409,35 @@ def test_pretrain_recon_edge_weight_is_written_into_the_students_config_and_refu
         dataclasses.replace(small["cfg"].model, recon_edge_weight=-1.0)
 
 
+def test_pretrain_new_reconstructor_starts_t_rcr_afresh_around_another_cnn_and_keeps_the_rest(small, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.eval.policy_io import load_policy
+
+    d = small["dir"]
+    torch.save(small["rec"].state_dict(), d / "n.pt")
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--recording", str(d / "n.pt"), "--epochs", "1",
+            "--batch-envs", "4"]
+    assert main(args + ["--out", str(d / "base.pt")]) == 0
+    base, _, _ = load_policy(d / "base.pt")
+    assert main(args + ["--student", str(d / "base.pt"), "--new-reconstructor", "fine", "--out", str(d / "f.pt")]) == 0
+    fine, cfg, payload = load_policy(d / "f.pt")  # loads as what its config says: the fine CNN
+    assert cfg.model.depth_cnn == "fine" and payload["pretrain"]["new_reconstructor"] == "fine"
+    assert fine.trcr.cnn.out_dim == 1536 and fine.trcr.memory.cell.weight_ih.shape[1] == 1536 + 64
+    kept = fine.state_dict()
+    for name, a in base.state_dict().items():
+        if not name.startswith("trcr."):  # the student's other blocks as they were: only T-RCr trained
+            torch.testing.assert_close(a, kept[name], msg=name)
+    # the same CNN afresh: T-RCr's weights are new ones, not the student's
+    from sparsewalk.train.pretrain import fresh_reconstructor
+
+    paper, pcfg = fresh_reconstructor(base, cfg, "paper", seed=0)
+    assert pcfg.model.depth_cnn == "paper" and not torch.equal(paper.trcr.rough[0].weight, base.trcr.rough[0].weight)
+    torch.testing.assert_close(paper.actor[0].weight, base.actor[0].weight)
+    bad = ["--student", str(d / "base.pt"), "--new-reconstructor", "coarse", "--out", str(d / "c.pt")]
+    assert main(args + bad) == 2
+    assert "unknown depth CNN 'coarse': allowed paper, mid, fine" in capsys.readouterr().err
+
+
 def test_map_error_layout_script_agrees_with_the_reconstructors_mae_and_plots(small, tmp_path, load_script):
     from sparsewalk.models.paper import PaperPolicy
     from sparsewalk.train.pretrain import evaluate_reconstructor
@@ -496,7 +525,7 @@ def test_depth_cnn_probe_pairs_each_frame_with_its_first_step_and_both_cnns_lear
     assert len(idx) == len(rec.frame.unique())
     for f, ti, ni in zip(idx.tolist(), t.tolist(), n.tolist()):  # the first step that shows each pair
         assert rec.frame[ti, ni] == f and not (rec.frame[:ti] == f).any()
-    for kind in ("paper", "fine"):
+    for kind in ("paper", "mid", "fine"):
         net = mod.probe(kind, *rec.frames.shape[1:])
         assert net(rec.frames[:3].float()).shape == (3, (33 - mod.SEEN_FROM_ROW) * 17)
     assert mod.SEEN_FROM_ROW == 20  # x = -0.5 + 0.05 * 20 = 0.5 m

@@ -221,6 +221,10 @@ class PretrainCommand:
     recon_edge_weight: float = -1.0
     """T-RCr's loss weight on the map's edge cells, 1 + w (``model.recon_edge_weight``, written into OUT's
     config); -1: the student's own setting (0, the paper's unweighted loss, unless it was trained with one)."""
+    new_reconstructor: str = ""
+    """Start T-RCr afresh around this depth CNN ('paper' is Table 5's, 'mid', 'fine': ``--model.depth-cnn``) and
+    keep the student's other blocks, e.g. to pre-train reconstructors side by side from one start; empty: train the
+    student's own T-RCr. OUT's config records the CNN: continue online with the same --model.depth-cnn."""
     gt_share: float = 0.3
     """--stage student: share of the env time lines whose estimator sees the ground-truth H^b (AdaSmpl's switch)."""
     epochs: int = 10
@@ -860,6 +864,7 @@ def _pretrain(argv: list[str]) -> int:
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share, threads=cmd.threads,
                         relabel=cmd.relabel, keep_epochs=cmd.keep_epochs,
                         recon_edge_weight=None if cmd.recon_edge_weight == -1 else cmd.recon_edge_weight,
+                        new_reconstructor=cmd.new_reconstructor,
                         extra_recordings=tuple(str(Path(p).expanduser()) for p in cmd.extra_recordings.split(",")
                                                if p))
     if not cmd.epochs:

@@ -758,6 +758,11 @@ class ModelConfig:
     """Size of the VAE latent z and of the encodings z^b and z^f (the paper's 16)."""
     unet_channels: int = 4
     """Base channels of the U-Net refine decoder (its width is the main CPU cost)."""
+    depth_cnn: Literal["paper", "mid", "fine"] = "paper"
+    """T-RCr's depth CNN (``sparsewalk.models.paper.DEPTH_CNNS``): 'paper' is Table 5's (a stride-4 convolution and
+    a stride-4 max-pool first); 'mid' has a stride-2 convolution in place of the max-pool; 'fine' four stride-2
+    convolutions. Ours: the paper's early downsampling blurs the map (docs/model.md, "Session 37")."""
+    """Base channels of the U-Net refine decoder (its width is the main CPU cost)."""
     map_positions: bool = True
     """A learnable position embedding added to each of the 45 map tokens before the self-attention, so that a
     token says which local zone it encodes (as in the cross-modal transformer the paper cites, Yang et al. 2021).

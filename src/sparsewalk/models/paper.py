@@ -48,21 +48,40 @@ def conv_out(n: int, k: int, s: int, p: int) -> int:
     return (n + 2 * p - k) // s + 1
 
 
-class DepthCNN(nn.Module):
-    """(B, 2, H, W) depth frames -> (B, out_dim) features (Table 5 depth CNN, read as in the module doc)."""
+DEPTH_CNNS = {
+    # (out channels or 0 for a max-pool, kernel, stride, padding) per layer, ELU after each convolution
+    "paper": ((32, 7, 4, 3), (0, 7, 4, 3), (64, 3, 2, 1), (64, 3, 2, 1)),
+    "mid": ((32, 7, 4, 3), (64, 3, 2, 1), (64, 3, 2, 1), (64, 3, 2, 1)),
+    "fine": ((32, 5, 2, 2), (64, 3, 2, 1), (64, 3, 2, 1), (64, 3, 2, 1)),
+}
+"""The depth CNNs ``ModelConfig.depth_cnn`` names. 'paper': Table 5 as the module doc reads it (a 7 x 7 convolution
+of stride 4, then a stride-4 max-pool: 58 x 87 is 4 x 6 after the first two layers; 128 features). 'mid': the
+max-pool replaced by a learned stride-2 convolution (64 x 2 x 3 = 384 features). 'fine': four stride-2
+convolutions, the first 5 x 5 (64 x 4 x 6 = 1536 features). Ours, from an offline probe in which the four stride-2
+convolutions mapped one depth pair to the seen cells of H^b 3.3 cm better than Table 5's layers (docs/model.md,
+"Session 37"); the GRU's input weights take any feature width."""
 
-    def __init__(self, frames: int = 2, height: int = 58, width: int = 87) -> None:
+
+class DepthCNN(nn.Module):
+    """(B, 2, H, W) depth frames -> (B, out_dim) features; ``kind`` is a key of :data:`DEPTH_CNNS`."""
+
+    def __init__(self, frames: int = 2, height: int = 58, width: int = 87, kind: str = "paper") -> None:
         super().__init__()
-        self.net = nn.Sequential(
-            # the max-pool before the first ELU: ELU is increasing, so max-pool(ELU(x)) = ELU(max-pool(x)), and
-            # the ELU then runs on 1/14 of the values
-            nn.Conv2d(frames, 32, 7, 4, 3), nn.MaxPool2d(7, 4, 3), nn.ELU(inplace=True),
-            nn.Conv2d(32, 64, 3, 2, 1), nn.ELU(inplace=True), nn.Conv2d(64, 64, 3, 2, 1), nn.ELU(inplace=True),
-            nn.Flatten())
-        h, w = height, width
-        for k, s, p in ((7, 4, 3), (7, 4, 3), (3, 2, 1), (3, 2, 1)):
+        if kind not in DEPTH_CNNS:
+            raise ValueError(f"unknown depth CNN {kind!r}: one of {sorted(DEPTH_CNNS)}")
+        layers: list[nn.Module] = []
+        h, w, c = height, width, frames
+        for out, k, s, p in DEPTH_CNNS[kind]:
+            if out == 0:
+                # the max-pool before the ELU of the convolution ahead of it: ELU is increasing, so
+                # max-pool(ELU(x)) = ELU(max-pool(x)), and the ELU then runs on 1/14 of the values
+                layers.insert(len(layers) - 1, nn.MaxPool2d(k, s, p))
+            else:
+                layers += [nn.Conv2d(c, out, k, s, p), nn.ELU(inplace=True)]
+                c = out
             h, w = conv_out(h, k, s, p), conv_out(w, k, s, p)
-        self.out_dim = 64 * h * w
+        self.net = nn.Sequential(*layers, nn.Flatten())
+        self.out_dim = c * h * w
         self.to(memory_format=torch.channels_last)
 
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
@@ -121,7 +140,7 @@ class TerrainReconstructor(nn.Module):
     def __init__(self, cfg: ModelConfig, frames: int, height: int, width: int) -> None:
         super().__init__()
         self.use_prop, self.use_refine = cfg.trcr_proprio, cfg.refine
-        self.cnn = DepthCNN(frames, height, width)
+        self.cnn = DepthCNN(frames, height, width, cfg.depth_cnn)
         self.prop_mlp = mlp(HIDDEN, (64,), 64) if self.use_prop else None
         self.memory = Recurrent(self.cnn.out_dim + (64 if self.use_prop else 0), cfg.trcr_memory == "gru")
         self.rough = mlp(HIDDEN, (128, 256), HB)

@@ -466,6 +466,23 @@ def evaluate_student(policy, rec: Recording, cfg: Config, envs: torch.Tensor, ch
             "val_action_mse": float(act.mean()), "val_action_mse_cells": _per_cell(rec, envs, act)}
 
 
+def fresh_reconstructor(policy, cfg: Config, depth_cnn: str, seed: int):
+    """``policy`` (a PaperPolicy) with T-RCr started afresh (torch seed ``seed``) around the depth CNN ``depth_cnn``
+    and every other block's weights kept; returns (policy, its config). For pre-training reconstructors side by side
+    from the same start (``sparsewalk pretrain --new-reconstructor``)."""
+    from sparsewalk.models.paper import DEPTH_CNNS, PaperPolicy
+
+    if depth_cnn not in DEPTH_CNNS:
+        raise ConfigError(f"unknown depth CNN {depth_cnn!r}: allowed {', '.join(DEPTH_CNNS)}")
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, depth_cnn=depth_cnn))
+    torch.manual_seed(seed)
+    fresh = PaperPolicy.from_config(cfg)
+    kept = {k: v for k, v in policy.state_dict().items() if not k.startswith("trcr.")}
+    missing, unexpected = fresh.load_state_dict(kept, strict=False)
+    assert not unexpected and all(k.startswith("trcr.") for k in missing), (missing, unexpected)
+    return fresh, cfg
+
+
 def _read_recording(path: str, mmap: bool = False) -> Recording:
     """The recording at ``path``; ``mmap``: its tensors map the file (read when touched, from the page cache),
     so that concatenating several holds one copy of them in memory, not two."""
@@ -488,7 +505,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
                  extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
-                 keep_epochs: bool = False, recon_edge_weight: float | None = None, progress: bool = True) -> dict:
+                 keep_epochs: bool = False, recon_edge_weight: float | None = None, new_reconstructor: str = "",
+                 progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
@@ -497,7 +515,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     (into ``recording``, which must be new) and trains nothing. ``keep_epochs`` also writes every epoch's policy
     beside ``out`` (suffix .epochN.pt), for weight averaging over a round. ``recon_edge_weight`` (None: the
     student's own ``model.recon_edge_weight``) weighs T-RCr's losses on the map's edge cells and is written into
-    ``out``'s config. ``threads`` > 0 also sets the recording's physics threads (``sim.nthread``; 0: every
+    ``out``'s config. ``new_reconstructor`` (a depth CNN of :data:`~sparsewalk.models.paper.DEPTH_CNNS`) starts T-RCr
+    afresh with that CNN (seeded by ``seed``) and keeps every other block of the student; written into ``out``'s
+    config (``model.depth_cnn``). ``threads`` > 0 also sets the recording's physics threads (``sim.nthread``; 0: every
     core)."""
     from pathlib import Path
 
@@ -537,6 +557,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         policy = PaperPolicy.from_config(cfg)
         copy_from_teacher(policy, load_policy(teacher)[0])
         payload = {"config": cfg.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0}
+    if new_reconstructor:
+        policy, cfg = fresh_reconstructor(policy, cfg, new_reconstructor, seed)
+        payload["config"] = cfg.to_dict()
     t0 = time.perf_counter()
     if recording and Path(recording).is_file():
         rec, recorded = _read_recording(recording, mmap=bool(extra_recordings)), False
@@ -586,7 +609,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
             "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}),
-            "recon_edge_weight": cfg.model.recon_edge_weight, "rows": []}
+            "recon_edge_weight": cfg.model.recon_edge_weight,
+            **({"new_reconstructor": new_reconstructor} if new_reconstructor else {}), "rows": []}
 
     def save(rows: list[dict]) -> None:  # after every epoch: an interrupted run keeps its last whole epoch
         info["rows"] = rows
