@@ -11,7 +11,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/student33ks}
+RUN_DIR=${RUN_DIR:-$HOME/campaign/student38ks}  # student33ks (sessions 33-37, to iteration ~640) was lost with
+# the home folder; student38ks goes on from its iteration 600, the committed policy
 WARM=${WARM:-checkpoints/campaign/student_ks/policy.pt}
 if [ ! -f "$RUN_DIR/checkpoint.pt" ] && [ ! -f "$WARM" ]; then
   # the published student trained with the teacher's std (about 0.5), which it never acted with: at that noise

@@ -9,14 +9,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/campaign_lib.sh
-RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher35nw}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
+RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher38}  # teacher18 (sessions 18-21), teacher22 (22-23) and teacher25 (25)
 # were lost with their hosts; teacher24 (session 24) trained on an older beams ladder, teacher26 (session 26) on this
 # recipe with beam-level-power 0.5; teacher28 is teacher26b (sessions 26-27, to iteration 443) resumed with the maps'
 # floor at -0.42 and later a torso-clearance penalty (lost with its host); teacher29 (session 29) starts from the
 # committed policy (teacher26b iteration 175) with every pit shown at one deep-looking depth; teacher30 (sessions
 # 30-32, to iteration 1125) went on from teacher29; teacher32h5 (session 32) starts from teacher30 iteration 1125 with
 # the actor's maps a cell off in half of the steps; teacher34cb (session 34) from teacher32h5 iteration 350, with
-# continuous training beams; teacher35nw (session 35) from teacher34cb iteration 556, the continuous beams narrower
+# continuous training beams; teacher35nw (sessions 35-37, to iteration ~1800) from teacher34cb iteration 556, the
+# continuous beams narrower; teacher38 (session 38, the home folder was gone) from teacher35nw iteration 1400, the
+# committed policy, with the same recipe
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
 RECIPE=(--preset hmap_gt_campaign "${CAMPAIGN_CURRICULUM[@]}" --env.curriculum.spawn-y-jitter 0.2

@@ -5,9 +5,9 @@ one of the 33 x 17 cells, per terrain type, over the steps of a recording (``spa
 
 Writes PREFIX.png (one row per type: MAE and bias maps, the robot's base at x = 0, ahead to the right) and
 PREFIX.json (the figures below), and prints, per type, the MAE over all cells and over the map's bands along x:
-behind the base (x < 0, which the forward camera cannot see), under the body (0 <= x < 0.4 m) and ahead, each
-with the error on foothold and pit cells apart (a pit cell lies more than 0.15 m below the highest cell of its
-map, as in the eval). The recording's envs replay from the start of their time lines, so the recurrent states
+behind the base (x < 0, which the forward camera cannot see), under the body (0 <= x < 0.4 m), ahead (0.4-0.8 m)
+and far ahead (> 0.8 m, seen at a grazing angle), each with the error on foothold and pit cells apart (a pit cell
+lies more than 0.15 m below the highest cell of its map, as in the eval). The recording's envs replay from the start of their time lines, so the recurrent states
 are the same as in the recording's own closed loop only for the steps the student drove; as a map of where the
 errors are, not their closed-loop size, this is what it is for.
 """
@@ -26,7 +26,11 @@ from sparsewalk.eval.policy_io import load_policy
 from sparsewalk.sensors.heightmap import BODY_RES, BODY_SHAPE, BODY_X, BODY_Y
 from sparsewalk.train.pretrain import _read_recording, refined_maps
 
-BANDS = {"behind (x < 0)": (BODY_X[0], 0.0), "under (0-0.4 m)": (0.0, 0.4), "ahead (> 0.4 m)": (0.4, BODY_X[1] + 1e-6)}
+BANDS = {"behind (x < 0)": (BODY_X[0], 0.0), "under (0-0.4 m)": (0.0, 0.4), "ahead (0.4-0.8 m)": (0.4, 0.8),
+         "far (> 0.8 m)": (0.8, BODY_X[1] + 1e-6)}
+"""Bands of the body map along x. Beyond 0.8 m the camera (``DepthConfig``: 0.02 m above a base 0.28 m up, pitched
+28.65 deg down) looks at the ground 29 deg or less below the horizon, where a 0.3 m drop hides 0.54 m or more of the
+ground behind it: a pit's floor there is in the shadow of the stone before it."""
 
 
 @torch.no_grad()
