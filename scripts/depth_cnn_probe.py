@@ -24,7 +24,7 @@ from torch import nn
 
 from sparsewalk.models.paper import DEPTH_CNNS, DepthCNN
 from sparsewalk.sensors.heightmap import BODY_RES, BODY_SHAPE, BODY_X
-from sparsewalk.train.pretrain import recordings_held_out
+from sparsewalk.train.pretrain import read_recordings, recordings_held_out
 
 SEEN_FROM_ROW = round((0.5 - BODY_X[0]) / BODY_RES)
 """The first row of H^b at x >= 0.5 m ahead of the base: nearer cells are below the camera's view."""
@@ -58,16 +58,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--lr", type=float, default=1e-3, help="Adam's rate at the start (cosine decay to 0)")
     ap.add_argument("--val-share", type=float, default=0.25)
+    ap.add_argument("--val-recording", nargs="+", default=[],
+                    help="recordings on other tiles whose pairs, all of them, are held out (then every pair of "
+                         "--recording trains); without it a share of --recording's envs, on tiles other envs walk")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
-    rec, _, val_envs = recordings_held_out(a.recording, a.val_share)
+    if a.val_recording:  # held out by tile: every env of the training recordings trains
+        rec, vrec = read_recordings(a.recording), read_recordings(a.val_recording)
+    else:
+        rec, _, val_envs = recordings_held_out(a.recording, a.val_share)
+        vrec = rec
     idx, t, n = frame_pairs(rec)
     target = rec.hb[t, n, SEEN_FROM_ROW:].reshape(len(idx), -1)
-    val = torch.isin(n, val_envs)
-    tr, va = (~val).nonzero().squeeze(-1), val.nonzero().squeeze(-1)
+    if a.val_recording:
+        tr = torch.arange(len(idx))
+        vidx, vt, vn = frame_pairs(vrec)
+        vtarget = vrec.hb[vt, vn, SEEN_FROM_ROW:].reshape(len(vidx), -1)
+        va = torch.arange(len(vidx))
+    else:
+        val = torch.isin(n, val_envs)
+        tr, va = (~val).nonzero().squeeze(-1), val.nonzero().squeeze(-1)
+        vidx, vtarget = idx, target
     rows = {}
     for kind in a.arms:
         torch.manual_seed(a.seed)
@@ -87,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         secs = time.perf_counter() - t0
         net.eval()
         with torch.no_grad():
-            err = torch.cat([(net(rec.frames[idx[va[j:j + 512]]].float()) - target[va[j:j + 512]].float()).abs()
+            err = torch.cat([(net(vrec.frames[vidx[va[j:j + 512]]].float()) - vtarget[va[j:j + 512]].float()).abs()
                              .mean(1) for j in range(0, len(va), 512)])
         rows[kind] = {"mae_cm": 100.0 * float(err.mean()), "train_s": secs,
                       "params": sum(p.numel() for p in net.parameters())}
@@ -98,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {k} | {r['params']} | {r['mae_cm']:.2f} |")
     out = Path(a.out + ".json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"recording": a.recording, "steps": a.steps, "batch": a.batch, "lr": a.lr,
+    out.write_text(json.dumps({"recording": a.recording, "val_recording": a.val_recording, "train_pairs": len(tr),
+                               "val_pairs": len(va), "steps": a.steps, "batch": a.batch, "lr": a.lr,
                                "seen_from_row": SEEN_FROM_ROW, "rows": rows}, indent=2) + "\n")
     return 0
 

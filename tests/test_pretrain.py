@@ -438,6 +438,48 @@ def test_pretrain_new_reconstructor_starts_t_rcr_afresh_around_another_cnn_and_k
     assert "unknown depth CNN 'coarse': allowed paper, mid, fine" in capsys.readouterr().err
 
 
+def test_pretrain_val_recording_holds_out_another_recordings_envs_and_trains_on_every_env(small, capsys, monkeypatch):
+    from sparsewalk.cli import main
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train import pretrain as pt
+
+    rec = pt.Recording.concat([small["rec"], small["rec"]])  # 2 envs a cell: the default split holds one out
+    other = dataclasses.replace(small["rec"], **{k: getattr(small["rec"], k)[:20] for k in
+                                                 ("history", "hb", "dones", "frame", "critic", "teacher_mu",
+                                                  "next_obs", "foot")})
+    trained = set()
+    replay = pt._replay
+
+    def spy(policy, r, envs, *a):
+        if torch.is_grad_enabled():  # a training step, not an evaluation
+            trained.update(envs.tolist())
+        return replay(policy, r, envs, *a)
+
+    monkeypatch.setattr(pt, "_replay", spy)
+    for val_rec, envs in ((None, 5), (other, 10)):
+        trained.clear()
+        torch.manual_seed(0)
+        pol = PaperPolicy.from_config(small["cfg"])
+        rows = pt.pretrain_reconstructor(pol, rec, epochs=1, batch_envs=4, chunk=10, progress=False, val_rec=val_rec)
+        assert len(trained) == envs  # with another recording held out, every env of this one trains
+        held = pt._held_out(rec, 0.1)[1] if val_rec is None else torch.arange(5)
+        expect = pt.evaluate_reconstructor(pol, rec if val_rec is None else other, held)["val_mae"]
+        assert rows[0]["val_mae"] == pytest.approx(expect, rel=1e-5)
+    # the command: the path is written into OUT.json, and a missing file is refused before anything is read
+    d = small["dir"]
+    torch.save(small["rec"].state_dict(), d / "t.pt")
+    torch.save(other.state_dict(), d / "v.pt")
+    args = ["pretrain", "--teacher", str(small["teacher"]), "--recording", str(d / "t.pt"), "--epochs", "1",
+            "--batch-envs", "4", "--out", str(d / "vr.pt")]
+    assert main(args + ["--val-recording", str(d / "v.pt")]) == 0
+    info = json.loads((d / "vr.json").read_text())
+    assert info["val_recording"] == str(d / "v.pt") and "val_mae" in info["rows"][0]
+    capsys.readouterr()
+    assert main(args + ["--val-recording", str(d / "missing.pt")]) == 2
+    err = capsys.readouterr().err
+    assert "--val-recording" in err and "does not exist" in err
+
+
 def test_map_error_layout_script_agrees_with_the_reconstructors_mae_and_plots(small, tmp_path, load_script):
     from sparsewalk.models.paper import PaperPolicy
     from sparsewalk.train.pretrain import evaluate_reconstructor
@@ -537,3 +579,9 @@ def test_depth_cnn_probe_pairs_each_frame_with_its_first_step_and_both_cnns_lear
     rows = json.loads((small["dir"] / "p.json").read_text())["rows"]
     assert set(rows) == {"paper", "fine"} and all(0 < r["mae_cm"] < 200 for r in rows.values())
     assert rows["fine"]["params"] > rows["paper"]["params"]
+    # held out by tile: another recording's pairs, all of them, and every pair of this one trains
+    r = str(small["dir"] / "rec.pt")
+    vargs = ["--recording", r, "--val-recording", r, "--arms", "mid"]
+    assert mod.main(vargs + args) == 0
+    out = json.loads((small["dir"] / "p.json").read_text())
+    assert set(out["rows"]) == {"mid"} and out["train_pairs"] == out["val_pairs"] == len(idx)

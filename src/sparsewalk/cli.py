@@ -221,6 +221,10 @@ class PretrainCommand:
     recon_edge_weight: float = -1.0
     """T-RCr's loss weight on the map's edge cells, 1 + w (``model.recon_edge_weight``, written into OUT's
     config); -1: the student's own setting (0, the paper's unweighted loss, unless it was trained with one)."""
+    val_recording: str = ""
+    """A recording on other tiles (another --seed, written with --epochs 0) whose envs, all of them, give the
+    held-out MAE, while every env of --recording trains; empty: 10 % of --recording's envs are held out, and they
+    walk the tiles that the training envs walk too."""
     new_reconstructor: str = ""
     """Start T-RCr afresh around this depth CNN ('paper' is Table 5's, 'mid', 'fine': ``--model.depth-cnn``) and
     keep the student's other blocks, e.g. to pre-train reconstructors side by side from one start; empty: train the
@@ -865,6 +869,7 @@ def _pretrain(argv: list[str]) -> int:
                         relabel=cmd.relabel, keep_epochs=cmd.keep_epochs,
                         recon_edge_weight=None if cmd.recon_edge_weight == -1 else cmd.recon_edge_weight,
                         new_reconstructor=cmd.new_reconstructor,
+                        val_recording=str(Path(cmd.val_recording).expanduser()) if cmd.val_recording else "",
                         extra_recordings=tuple(str(Path(p).expanduser()) for p in cmd.extra_recordings.split(",")
                                                if p))
     if not cmd.epochs:

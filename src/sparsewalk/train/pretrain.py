@@ -236,14 +236,15 @@ def _held_out(rec: Recording, val_share: float) -> tuple[torch.Tensor, torch.Ten
 
 def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *, what: str, epochs: int,
          batch_envs: int, chunk: int, lr: float, lr_decay: float, val_share: float, seed: int, max_grad_norm: float,
-         progress: bool, on_epoch) -> list[dict]:
+         progress: bool, on_epoch, val_elsewhere: bool = False) -> list[dict]:
     """The loop both stages share: ``epochs`` passes over the train envs of ``rec`` in minibatches of ``batch_envs``
     env time lines, one Adam step on ``params`` per ``chunk`` steps (truncated BPTT: the recurrent states carried
     on, detached). The learning rate rises linearly over the first ``warmup`` steps (a fresh Adam's first steps
     move every weight by about the rate, which wrecks a trained policy), then falls along a cosine to
     ``lr_decay * lr`` by the last step.
     ``chunk_losses(envs, t0, t1, state, gen)`` -> (losses incl. 'loss', new state); ``initial_state(B)``;
-    ``evaluate(val_ids)`` -> the held-out row entries."""
+    ``evaluate(val_ids)`` -> the held-out row entries; ``val_elsewhere``: the held-out envs are another recording's
+    (``val_share`` 0, every env of ``rec`` trains), so ``evaluate`` is called every epoch whatever ``val_ids``."""
     for name, v in (("epochs", epochs), ("batch_envs", batch_envs), ("chunk", chunk)):
         if v < 1:
             raise ConfigError(f"invalid value {name}={v}: allowed an integer >= 1")
@@ -287,7 +288,7 @@ def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *,
         bar.close()
         row = {"epoch": epoch, **{f"train_{n}": v / k for n, v in sums.items()}, "lr": rate,
                "seconds": time.perf_counter() - t_start}
-        row |= evaluate(val_ids) if len(val_ids) else {}
+        row |= evaluate(val_ids) if len(val_ids) or val_elsewhere else {}
         rows.append(row)
         if progress:
             print(f"epoch {epoch}/{epochs}: train rough MSE {row['train_rough_mse']:.4f}"
@@ -303,11 +304,12 @@ def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *,
 def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_envs: int = 32, chunk: int = 24,
                            lr: float = 1e-3, lr_decay: float = 0.1, val_share: float = 0.1, seed: int = 0,
                            max_grad_norm: float = 1.0, progress: bool = True, on_epoch=None,
-                           edge_weight: float = 0.0) -> list[dict]:
+                           edge_weight: float = 0.0, val_rec: Recording | None = None) -> list[dict]:
     """Train ``policy.trcr`` (a :class:`~sparsewalk.models.paper.PaperPolicy` with a reconstructor) on ``rec`` for
     ``epochs`` passes (:func:`_fit`) on MSE(H^rough, H^b) + L1(H^refined, H^b) (edge cells weighted 1 +
     ``edge_weight``, :func:`~sparsewalk.algo.paper_ppo.map_losses`). A share ``val_share`` of the envs
-    of every cell is held out. Returns one row per epoch: train losses, and the held-out MAE of H^refined [m],
+    of every cell is held out; with ``val_rec`` (a recording on other tiles) every env of ``rec`` trains and all of
+    ``val_rec``'s are held out. Returns one row per epoch: train losses, and the held-out MAE of H^refined [m],
     overall and per (type, level). ``on_epoch(rows)`` is called after every epoch (to save)."""
     from sparsewalk.algo.paper_ppo import map_losses
 
@@ -320,21 +322,31 @@ def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_en
         L = map_losses(rough, refined, rec.hb[t0:t1, envs].float(), trcr.use_refine, edge_weight)
         return L | {"loss": sum(L.values())}, {"prop": hp, "trcr": h}
 
+    if val_rec is None:
+        evaluate = lambda ids: evaluate_reconstructor(policy, rec, ids, chunk)  # noqa: E731
+    else:
+        val_share, all_val = 0.0, torch.arange(val_rec.dones.shape[1])
+        evaluate = lambda ids: evaluate_reconstructor(policy, val_rec, all_val, chunk)  # noqa: E731
     trcr.train()
     try:
-        return _fit(rec, list(trcr.parameters()), chunk_losses, policy.initial_state,
-                    lambda ids: evaluate_reconstructor(policy, rec, ids, chunk), what="T-RCr", epochs=epochs,
-                    batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share, seed=seed,
-                    max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch)
+        return _fit(rec, list(trcr.parameters()), chunk_losses, policy.initial_state, evaluate, what="T-RCr",
+                    epochs=epochs, batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share,
+                    seed=seed, max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch,
+                    val_elsewhere=val_rec is not None)
     finally:
         trcr.eval()
 
 
-def recordings_held_out(paths: list[str], val_share: float) -> tuple[Recording, torch.Tensor, torch.Tensor]:
-    """The recordings at ``paths`` side by side (:meth:`Recording.concat`), with (train env ids, held-out env ids) as
-    :func:`_held_out` splits them; refuses a split that holds no env out."""
+def read_recordings(paths: list[str]) -> Recording:
+    """The recordings at ``paths`` side by side (:meth:`Recording.concat`)."""
     recs = [_read_recording(p) for p in paths]
-    rec = recs[0] if len(recs) == 1 else Recording.concat(recs)
+    return recs[0] if len(recs) == 1 else Recording.concat(recs)
+
+
+def recordings_held_out(paths: list[str], val_share: float) -> tuple[Recording, torch.Tensor, torch.Tensor]:
+    """The recordings at ``paths`` side by side (:func:`read_recordings`), with (train env ids, held-out env ids) as
+    :func:`_held_out` splits them; refuses a split that holds no env out."""
+    rec = read_recordings(paths)
     train_envs, val_envs = _held_out(rec, val_share)
     if len(val_envs) == 0:
         raise ConfigError(f"no env held out at a held-out share of {val_share}: allowed recordings with 2 or more envs "
@@ -399,14 +411,15 @@ def _chunk_storage(rec: Recording, envs: torch.Tensor, t0: int, t1: int, h0: dic
 def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, batch_envs: int = 32,
                      chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1, gt_share: float = 0.3,
                      val_share: float = 0.1, seed: int = 0, max_grad_norm: float = 1.0, progress: bool = True,
-                     on_epoch=None) -> list[dict]:
+                     on_epoch=None, val_rec: Recording | None = None) -> list[dict]:
     """Offline distillation of the whole student (``--stage student``): every block but the critic (T-RCr, the
     estimator, the actor) trains on the recording with the online distillation's losses
     (:meth:`PaperPPO.supervised_losses`: MSE to the teacher's recorded action means, T-RCr's and the estimator's
     losses, the latent's KL), replayed in ``chunk``-step pieces by the online update's own
     :meth:`PaperPPO.replay`. In each piece a share ``gt_share`` of the env time lines feeds the estimator the
     ground-truth H^b instead of the reconstruction (AdaSmpl's switch). The value loss needs returns, which a
-    recording has not: the critic stays as it is. Rows as :func:`pretrain_reconstructor`'s plus the action MSE."""
+    recording has not: the critic stays as it is. Rows as :func:`pretrain_reconstructor`'s plus the action MSE;
+    ``val_rec`` as there."""
     from sparsewalk.algo.paper_ppo import PaperPPO
 
     if policy.trcr is None:
@@ -427,12 +440,17 @@ def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, b
         L["loss"] = L.pop("aux")
         return L, out["state"]
 
+    if val_rec is None:
+        evaluate = lambda ids: evaluate_student(policy, rec, cfg, ids, chunk)  # noqa: E731
+    else:
+        val_share, all_val = 0.0, torch.arange(val_rec.dones.shape[1])
+        evaluate = lambda ids: evaluate_student(policy, val_rec, cfg, all_val, chunk)  # noqa: E731
     policy.train()
     try:
-        return _fit(rec, params, chunk_losses, policy.initial_state,
-                    lambda ids: evaluate_student(policy, rec, cfg, ids, chunk), what="student", epochs=epochs,
+        return _fit(rec, params, chunk_losses, policy.initial_state, evaluate, what="student", epochs=epochs,
                     batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share, seed=seed,
-                    max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch)
+                    max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch,
+                    val_elsewhere=val_rec is not None)
     finally:
         policy.eval()
 
@@ -506,7 +524,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
                  extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
                  keep_epochs: bool = False, recon_edge_weight: float | None = None, new_reconstructor: str = "",
-                 progress: bool = True) -> dict:
+                 val_recording: str = "", progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
     the teacher as a distillation run starts), trained on a recording (``recording`` when that file exists, else
     recorded now and written there if a path is given): its T-RCr alone (``stage`` 'reconstructor') or every block
@@ -517,8 +535,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     student's own ``model.recon_edge_weight``) weighs T-RCr's losses on the map's edge cells and is written into
     ``out``'s config. ``new_reconstructor`` (a depth CNN of :data:`~sparsewalk.models.paper.DEPTH_CNNS`) starts T-RCr
     afresh with that CNN (seeded by ``seed``) and keeps every other block of the student; written into ``out``'s
-    config (``model.depth_cnn``). ``threads`` > 0 also sets the recording's physics threads (``sim.nthread``; 0: every
-    core)."""
+    config (``model.depth_cnn``). ``val_recording`` (an existing recording, on other tiles) holds out all of its envs
+    and none of the training recordings'. ``threads`` > 0 also sets the recording's physics threads
+    (``sim.nthread``; 0: every core)."""
     from pathlib import Path
 
     from sparsewalk.config import get_preset
@@ -540,6 +559,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         raise ConfigError(f"invalid value epochs={epochs}: allowed >= 1, or 0 (record only) with a recording path")
     if epochs == 0 and Path(recording).is_file():
         raise ConfigError(f"epochs=0 records only, and {recording} exists already: allowed a new recording path")
+    if val_recording and not Path(val_recording).is_file():
+        raise ConfigError(f"--val-recording {val_recording} does not exist: allowed an existing recording (record one "
+                          "on another --seed with --epochs 0)")
     if student:
         policy, cfg, payload = load_policy(student)
         payload = {k: v for k, v in payload.items() if k not in ("format", "config_obj")}
@@ -610,7 +632,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
             "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}),
             "recon_edge_weight": cfg.model.recon_edge_weight,
-            **({"new_reconstructor": new_reconstructor} if new_reconstructor else {}), "rows": []}
+            **({"new_reconstructor": new_reconstructor} if new_reconstructor else {}),
+            **({"val_recording": val_recording} if val_recording else {}), "rows": []}
 
     def save(rows: list[dict]) -> None:  # after every epoch: an interrupted run keeps its last whole epoch
         info["rows"] = rows
@@ -621,8 +644,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             ckpt.save(Path(out).with_suffix(f".epoch{len(rows)}.pt"), state)
         ckpt.save_json(Path(out).with_suffix(".json"), info)
 
+    val_rec = _read_recording(val_recording) if val_recording else None
     common = dict(epochs=epochs, batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, seed=seed,
-                  progress=progress, on_epoch=save)
+                  progress=progress, on_epoch=save, val_rec=val_rec)
     if stage == "student":
         pretrain_student(policy, rec, cfg, gt_share=gt_share, **common)
     else:
