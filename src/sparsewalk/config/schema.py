@@ -761,8 +761,8 @@ class ModelConfig:
     depth_cnn: Literal["paper", "mid", "fine"] = "paper"
     """T-RCr's depth CNN (``sparsewalk.models.paper.DEPTH_CNNS``): 'paper' is Table 5's (a stride-4 convolution and
     a stride-4 max-pool first); 'mid' has a stride-2 convolution in place of the max-pool; 'fine' four stride-2
-    convolutions. Ours: the paper's early downsampling blurs the map (docs/model.md, "Session 37")."""
-    """Base channels of the U-Net refine decoder (its width is the main CPU cost)."""
+    convolutions. Ours, to test whether the paper's early downsampling blurs the map: a memoryless probe says it
+    does, the whole T-RCr trained offline has not shown it yet (docs/model.md, "Session 37", "Session 38")."""
     map_positions: bool = True
     """A learnable position embedding added to each of the 45 map tokens before the self-attention, so that a
     token says which local zone it encodes (as in the cross-modal transformer the paper cites, Yang et al. 2021).

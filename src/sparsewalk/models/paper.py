@@ -57,9 +57,10 @@ DEPTH_CNNS = {
 """The depth CNNs ``ModelConfig.depth_cnn`` names. 'paper': Table 5 as the module doc reads it (a 7 x 7 convolution
 of stride 4, then a stride-4 max-pool: 58 x 87 is 4 x 6 after the first two layers; 128 features). 'mid': the
 max-pool replaced by a learned stride-2 convolution (64 x 2 x 3 = 384 features). 'fine': four stride-2
-convolutions, the first 5 x 5 (64 x 4 x 6 = 1536 features). Ours, from an offline probe in which the four stride-2
-convolutions mapped one depth pair to the seen cells of H^b 3.3 cm better than Table 5's layers (docs/model.md,
-"Session 37"); the GRU's input weights take any feature width."""
+convolutions, the first 5 x 5 (64 x 4 x 6 = 1536 features). Ours, from an offline probe in which CNNs without the
+early stride-4 max-pool mapped one depth pair to the seen cells of H^b 2-3 cm better than Table 5's layers; inside a
+whole T-RCr trained offline 'fine' was no better (docs/model.md, "Session 37", "Session 38"). The GRU's input weights
+take any feature width."""
 
 
 class DepthCNN(nn.Module):

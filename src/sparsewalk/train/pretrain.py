@@ -301,6 +301,15 @@ def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *,
     return rows
 
 
+def _evaluator(score, rec: Recording, val_rec: Recording | None, val_share: float):
+    """(evaluate(val_ids), the val_share for :func:`_fit`) from ``score(recording, env ids)``: ``rec``'s held-out envs,
+    or, with ``val_rec``, every env of ``val_rec`` (and a share of 0: every env of ``rec`` trains)."""
+    if val_rec is None:
+        return (lambda ids: score(rec, ids)), val_share
+    every = torch.arange(val_rec.dones.shape[1])
+    return (lambda ids: score(val_rec, every)), 0.0
+
+
 def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_envs: int = 32, chunk: int = 24,
                            lr: float = 1e-3, lr_decay: float = 0.1, val_share: float = 0.1, seed: int = 0,
                            max_grad_norm: float = 1.0, progress: bool = True, on_epoch=None,
@@ -322,11 +331,8 @@ def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_en
         L = map_losses(rough, refined, rec.hb[t0:t1, envs].float(), trcr.use_refine, edge_weight)
         return L | {"loss": sum(L.values())}, {"prop": hp, "trcr": h}
 
-    if val_rec is None:
-        evaluate = lambda ids: evaluate_reconstructor(policy, rec, ids, chunk)  # noqa: E731
-    else:
-        val_share, all_val = 0.0, torch.arange(val_rec.dones.shape[1])
-        evaluate = lambda ids: evaluate_reconstructor(policy, val_rec, all_val, chunk)  # noqa: E731
+    evaluate, val_share = _evaluator(lambda r, ids: evaluate_reconstructor(policy, r, ids, chunk), rec, val_rec,
+                                     val_share)
     trcr.train()
     try:
         return _fit(rec, list(trcr.parameters()), chunk_losses, policy.initial_state, evaluate, what="T-RCr",
@@ -440,11 +446,8 @@ def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, b
         L["loss"] = L.pop("aux")
         return L, out["state"]
 
-    if val_rec is None:
-        evaluate = lambda ids: evaluate_student(policy, rec, cfg, ids, chunk)  # noqa: E731
-    else:
-        val_share, all_val = 0.0, torch.arange(val_rec.dones.shape[1])
-        evaluate = lambda ids: evaluate_student(policy, val_rec, cfg, all_val, chunk)  # noqa: E731
+    evaluate, val_share = _evaluator(lambda r, ids: evaluate_student(policy, r, cfg, ids, chunk), rec, val_rec,
+                                     val_share)
     policy.train()
     try:
         return _fit(rec, params, chunk_losses, policy.initial_state, evaluate, what="student", epochs=epochs,
