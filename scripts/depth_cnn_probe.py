@@ -2,7 +2,7 @@
 pair straight to the part of H^b the camera sees (x from 0.5 m to 1.1 m ahead of the base), each trained the same
 Adam steps on a recording's frames (``sparsewalk pretrain --recording``), scored on held-out envs' frames.
 
-    python scripts/depth_cnn_probe.py --recording REC.pt --steps 2000 --out PREFIX
+    python scripts/depth_cnn_probe.py --recording REC.pt [--val-recording OTHER_TILES.pt] --steps 2000 --out PREFIX
 
 Arms: T-RCr's depth CNNs (``--model.depth-cnn``, :data:`DEPTH_CNNS`): ``paper`` (Table 5's as :class:`DepthCNN` reads
 it: a stride-4 convolution and a stride-4 max-pool, 128 values), ``mid`` (a stride-2 convolution in place of the
