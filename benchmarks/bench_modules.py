@@ -48,9 +48,7 @@ def main() -> None:
     torch.set_num_threads(a.threads)
     B = a.batch
     blocks = {
-        "depth CNN (B/5 frame pairs)": (DepthCNN(), torch.randn(B // 5, 2, 58, 87)),
-        "depth CNN 'mid'": (DepthCNN(kind="mid"), torch.randn(B // 5, 2, 58, 87)),
-        "depth CNN 'fine'": (DepthCNN(kind="fine"), torch.randn(B // 5, 2, 58, 87)),
+        **{f"depth CNN '{k}' (B/5 pairs)": (DepthCNN(kind=k), torch.randn(B // 5, 2, 58, 87)) for k in DEPTH_CNNS},
         "map encoder CNN": (MapEncoder(), torch.randn(B, 33, 17)),
         "fusion (46 tokens)": (Fusion(), torch.randn(B, 128), torch.randn(B, 45, 64)),
         "rough decoder MLP": (mlp(128, (128, 256), 561), torch.randn(B, 128)),

@@ -50,6 +50,12 @@ def frame_pairs(rec) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     return idx, first[idx] // N, first[idx] % N
 
 
+def seen_targets(rec) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(frame index, env, the seen rows of H^b flattened) of every depth pair of ``rec`` (:func:`frame_pairs`)."""
+    idx, t, n = frame_pairs(rec)
+    return idx, n, rec.hb[t, n, SEEN_FROM_ROW:].reshape(len(idx), -1)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--recording", nargs="+", required=True, help="recordings of equal length (sparsewalk pretrain)")
@@ -66,22 +72,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
-    if a.val_recording:  # held out by tile: every env of the training recordings trains
+    if a.val_recording:  # held out by tile: every pair of the training recordings trains
         rec, vrec = read_recordings(a.recording), read_recordings(a.val_recording)
+        idx, _, target = seen_targets(rec)
+        vidx, _, vtarget = seen_targets(vrec)
+        tr, va = torch.arange(len(idx)), torch.arange(len(vidx))
     else:
         rec, _, val_envs = recordings_held_out(a.recording, a.val_share)
         vrec = rec
-    idx, t, n = frame_pairs(rec)
-    target = rec.hb[t, n, SEEN_FROM_ROW:].reshape(len(idx), -1)
-    if a.val_recording:
-        tr = torch.arange(len(idx))
-        vidx, vt, vn = frame_pairs(vrec)
-        vtarget = vrec.hb[vt, vn, SEEN_FROM_ROW:].reshape(len(vidx), -1)
-        va = torch.arange(len(vidx))
-    else:
+        idx, n, target = seen_targets(rec)
+        vidx, vtarget = idx, target
         val = torch.isin(n, val_envs)
         tr, va = (~val).nonzero().squeeze(-1), val.nonzero().squeeze(-1)
-        vidx, vtarget = idx, target
     rows = {}
     for kind in a.arms:
         torch.manual_seed(a.seed)

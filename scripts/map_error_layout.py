@@ -7,9 +7,9 @@ Writes PREFIX.png (one row per type: MAE and bias maps, the robot's base at x = 
 PREFIX.json (the figures below), and prints, per type, the MAE over all cells and over the map's bands along x:
 behind the base (x < 0, which the forward camera cannot see), under the body (0 <= x < 0.4 m), ahead (0.4-0.8 m)
 and far ahead (> 0.8 m, seen at a grazing angle), each with the error on foothold and pit cells apart (a pit cell
-lies more than 0.15 m below the highest cell of its map, as in the eval). The recording's envs replay from the start of their time lines, so the recurrent states
-are the same as in the recording's own closed loop only for the steps the student drove; as a map of where the
-errors are, not their closed-loop size, this is what it is for.
+lies more than 0.15 m below the highest cell of its map, as in the eval). The recording's envs replay from the start
+of their time lines, so the recurrent states are the same as in the recording's own closed loop only for the steps
+the student drove; as a map of where the errors are, not their closed-loop size, this is what it is for.
 """
 
 from __future__ import annotations

@@ -236,15 +236,14 @@ def _held_out(rec: Recording, val_share: float) -> tuple[torch.Tensor, torch.Ten
 
 def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *, what: str, epochs: int,
          batch_envs: int, chunk: int, lr: float, lr_decay: float, val_share: float, seed: int, max_grad_norm: float,
-         progress: bool, on_epoch, val_elsewhere: bool = False) -> list[dict]:
+         progress: bool, on_epoch) -> list[dict]:
     """The loop both stages share: ``epochs`` passes over the train envs of ``rec`` in minibatches of ``batch_envs``
     env time lines, one Adam step on ``params`` per ``chunk`` steps (truncated BPTT: the recurrent states carried
     on, detached). The learning rate rises linearly over the first ``warmup`` steps (a fresh Adam's first steps
     move every weight by about the rate, which wrecks a trained policy), then falls along a cosine to
     ``lr_decay * lr`` by the last step.
     ``chunk_losses(envs, t0, t1, state, gen)`` -> (losses incl. 'loss', new state); ``initial_state(B)``;
-    ``evaluate(val_ids)`` -> the held-out row entries; ``val_elsewhere``: the held-out envs are another recording's
-    (``val_share`` 0, every env of ``rec`` trains), so ``evaluate`` is called every epoch whatever ``val_ids``."""
+    ``evaluate(val_ids)`` -> the held-out row entries (:func:`_evaluator`: {} when nothing is held out)."""
     for name, v in (("epochs", epochs), ("batch_envs", batch_envs), ("chunk", chunk)):
         if v < 1:
             raise ConfigError(f"invalid value {name}={v}: allowed an integer >= 1")
@@ -288,7 +287,7 @@ def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *,
         bar.close()
         row = {"epoch": epoch, **{f"train_{n}": v / k for n, v in sums.items()}, "lr": rate,
                "seconds": time.perf_counter() - t_start}
-        row |= evaluate(val_ids) if len(val_ids) or val_elsewhere else {}
+        row |= evaluate(val_ids)
         rows.append(row)
         if progress:
             print(f"epoch {epoch}/{epochs}: train rough MSE {row['train_rough_mse']:.4f}"
@@ -302,10 +301,11 @@ def _fit(rec: Recording, params: list, chunk_losses, initial_state, evaluate, *,
 
 
 def _evaluator(score, rec: Recording, val_rec: Recording | None, val_share: float):
-    """(evaluate(val_ids), the val_share for :func:`_fit`) from ``score(recording, env ids)``: ``rec``'s held-out envs,
-    or, with ``val_rec``, every env of ``val_rec`` (and a share of 0: every env of ``rec`` trains)."""
+    """(evaluate(val_ids), the val_share for :func:`_fit`) from ``score(recording, env ids)``: ``rec``'s held-out envs
+    ({} when there are none), or, with ``val_rec``, every env of ``val_rec`` (and a share of 0: every env of ``rec``
+    trains)."""
     if val_rec is None:
-        return (lambda ids: score(rec, ids)), val_share
+        return (lambda ids: score(rec, ids) if len(ids) else {}), val_share
     every = torch.arange(val_rec.dones.shape[1])
     return (lambda ids: score(val_rec, every)), 0.0
 
@@ -337,8 +337,7 @@ def pretrain_reconstructor(policy, rec: Recording, *, epochs: int = 10, batch_en
     try:
         return _fit(rec, list(trcr.parameters()), chunk_losses, policy.initial_state, evaluate, what="T-RCr",
                     epochs=epochs, batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share,
-                    seed=seed, max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch,
-                    val_elsewhere=val_rec is not None)
+                    seed=seed, max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch)
     finally:
         trcr.eval()
 
@@ -452,8 +451,7 @@ def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, b
     try:
         return _fit(rec, params, chunk_losses, policy.initial_state, evaluate, what="student", epochs=epochs,
                     batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share, seed=seed,
-                    max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch,
-                    val_elsewhere=val_rec is not None)
+                    max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch)
     finally:
         policy.eval()
 
