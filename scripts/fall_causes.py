@@ -14,6 +14,8 @@ tells a fall the maps cause from one the terrain causes (``--tile pit_depth=0.3,
 ``--maps-pit-value V`` with every map value below that floor reading V (``env.obs.heightmap_pit_value``).
 ``--gt-map`` feeds a depth student's estimator the ground-truth H^b instead of its reconstruction (as `sparsewalk
 eval --gt-map`), so that with ``--seen-pit-depth`` the student too can be shown other pits than the tiles have.
+``--teacher-actor T`` drives with the ``hmap_gt`` teacher T's actor on the student's reconstruction (as `sparsewalk
+eval --teacher-actor`).
 
 A diagnostic for choosing the next recipe change (docs/terrain.md), not a metric: the eval's own figures come from
 `sparsewalk eval`.
@@ -32,10 +34,10 @@ import torch
 def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: int, seed: int,
                vx: float = 0.8, tile_changes: dict | None = None, seen_pit_depth: float | None = None,
                maps_floor: float | None = None, maps_pit_value: float | None = None,
-               gt_map: bool = False) -> tuple[list[dict], int]:
+               gt_map: bool = False, teacher_actor: str | None = None) -> tuple[list[dict], int]:
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.eval.crossing import SUCCESS_DISTANCE, crossing_config
-    from sparsewalk.eval.policy_io import deterministic_actor, load_policy
+    from sparsewalk.eval.policy_io import deterministic_actor, graft_actor, load_policy
 
     policy, cfg, _ = load_policy(checkpoint)
     ecfg = crossing_config(cfg, terrain, level, robots, tiles, vx)
@@ -66,6 +68,9 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
 
     env._terminated = spy
     act = deterministic_actor(policy, gt_map=gt_map)
+    if teacher_actor:
+        act = graft_actor(policy, cfg, teacher_actor)
+        act.bind(env)
     obs = env.reset()
     start = env.pool.sparse_start[env.tile]
     live = torch.ones(env.num_envs, dtype=torch.bool)
@@ -120,6 +125,9 @@ def main() -> None:
     p.add_argument("--gt-map", action="store_true",
                    help="what-if for a depth student: its estimator reads the ground-truth H^b (as `sparsewalk eval "
                         "--gt-map`), which --seen-pit-depth then changes")
+    p.add_argument("--teacher-actor", default=None, metavar="T",
+                   help="what-if for a depth student: the hmap_gt teacher T's actor acts on its reconstruction (as "
+                        "`sparsewalk eval --teacher-actor`)")
     a = p.parse_args()
     changes = {}
     for item in a.tile:
@@ -127,7 +135,7 @@ def main() -> None:
         changes[field] = tuple(float(v) for v in value.split(","))
     falls, n = fall_table(a.checkpoint, a.terrain, a.level, a.robots, a.tiles, a.seed, tile_changes=changes,
                           seen_pit_depth=a.seen_pit_depth, maps_floor=a.maps_floor,
-                          maps_pit_value=a.maps_pit_value, gt_map=a.gt_map)
+                          maps_pit_value=a.maps_pit_value, gt_map=a.gt_map, teacher_actor=a.teacher_actor)
     print(f"{a.terrain} level {a.level}: {len(falls)} of {n} robots fell")
     causes = Counter("+".join(f["causes"]) or "?" for f in falls)
     for c, k in causes.most_common():

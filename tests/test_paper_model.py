@@ -902,3 +902,116 @@ def test_trcr_lr_gives_the_reconstructor_a_fixed_rate_and_a_resume_regroups_the_
         if q in b.ppo.optimizer.state:
             torch.testing.assert_close(c.ppo.optimizer.state[p]["exp_avg_sq"], b.ppo.optimizer.state[q]["exp_avg_sq"])
     c.env.close()
+
+
+def test_foot_patches_read_a_linear_map_exactly_and_its_border_beyond_it():
+    from sparsewalk.eval.policy_io import foot_patches
+    from sparsewalk.sensors.heightmap import body_points, foot_points
+
+    pts = body_points().view(33, 17, 2)
+    hb = (0.3 * pts[..., 0] - 0.7 * pts[..., 1] + 0.1)[None].repeat(2, 1, 1)
+    feet = torch.tensor([[[0.2, 0.13], [0.21, -0.12], [-0.23, 0.14], [-0.2, -0.16]],
+                         [[0.0, 0.0], [0.5, 0.2], [-0.1, 0.02], [1.5, 0.0]]])  # the last foot beyond the map
+    p = feet[:, :, None] + foot_points()
+    want = 0.3 * p[..., 0].clamp(max=1.1) - 0.7 * p[..., 1] + 0.1
+    torch.testing.assert_close(foot_patches(hb, feet).view(2, 4, 25), want, atol=1e-5, rtol=0)
+
+
+def test_teacher_actor_diagnostic_acts_with_the_teacher_on_the_students_map(tiny_paper, tmp_path, capsys):
+    """``eval --teacher-actor``: the teacher's actor acts on the student's reconstruction (H^b as reconstructed,
+    H^f read off it at the feet); the report says so; a student without T-RCr, a teacher that is not an
+    ``hmap_gt`` policy and the two diagnostics at once are refused, each naming what is allowed."""
+    import json
+
+    from sparsewalk.cli import main
+    from sparsewalk.eval.crossing import crossing_config
+    from sparsewalk.eval.policy_io import foot_patches, graft_actor, load_policy
+    from sparsewalk.env import LocomotionEnv
+    from sparsewalk.train.trainer import make_trainer
+
+    t = make_trainer(tiny_paper, quiet=True)
+    t.save()
+    t.env.close()
+    ck = f"{tiny_paper.train.run_dir}/policy.pt"
+    teacher_path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
+    student, cfg, _ = load_policy(ck)
+    act = graft_actor(student, cfg, str(teacher_path))
+    env = LocomotionEnv(crossing_config(cfg, "gaps", 0, 3, 1, 0.8), seed=2)
+    act.bind(env)
+    obs = env.reset()
+    for _ in range(3):  # a few steps in, the recurrent state and the feet have moved
+        obs = env.step(act(obs)).obs
+    state = {k: v.clone() for k, v in act.state.items()}
+    a = act(obs)
+    with torch.no_grad():
+        recon = student.step(obs["policy"], obs["depth"], state)["refined"]
+        s = env.state
+        rel = s.foot_pos[..., :2] - s.base_pos[:, None, :2]
+        c, sn = torch.cos(s.rpy[:, 2])[:, None], torch.sin(s.rpy[:, 2])[:, None]
+        feet = torch.stack([c * rel[..., 0] + sn * rel[..., 1], -sn * rel[..., 0] + c * rel[..., 1]], -1)
+        want = teacher.action_mean(torch.cat([obs["policy"], recon.reshape(3, -1),
+                                              foot_patches(recon, feet).reshape(3, -1)], -1))
+    torch.testing.assert_close(a, want)
+    torch.testing.assert_close(act.last_map, recon)
+    env.close()
+
+    out = tmp_path / "graft"
+    assert main(["eval", "--checkpoint", ck, "--teacher-actor", str(teacher_path), "--terrain", "gaps", "--level",
+                 "0", "--robots", "2", "--tiles", "1", "--quiet", "--out", str(out)]) == 0
+    row = json.loads((tmp_path / "graft.json").read_text())["results"][0]
+    assert row["teacher_actor"] == str(teacher_path) and row["mae_cm"] > 0
+    assert "--teacher-actor" in (tmp_path / "graft.md").read_text()
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", ck, "--teacher-actor", ck, "--terrain", "gaps", "--level", "0",
+                 "--robots", "2", "--tiles", "1", "--quiet"]) == 2
+    assert "allowed a checkpoint of preset 'hmap_gt'" in capsys.readouterr().err
+    assert main(["eval", "--checkpoint", str(teacher_path), "--teacher-actor", str(teacher_path), "--terrain",
+                 "gaps", "--level", "0", "--robots", "2", "--tiles", "1", "--quiet"]) == 2
+    assert "needs a student with a terrain reconstructor" in capsys.readouterr().err
+    assert main(["eval", "--checkpoint", ck, "--teacher-actor", str(teacher_path), "--gt-map", "--terrain", "gaps",
+                 "--quiet"]) == 2
+    assert "allowed one of them" in capsys.readouterr().err
+
+
+def test_map_band_swap_puts_the_exact_map_in_the_named_bands_only(tiny_paper, tmp_path, load_script):
+    """``scripts/map_band_swap.py``: the bands split H^b's 33 rows without overlap; an arm's H^b is exact in its
+    bands and the reconstruction elsewhere ('none' the plain diagnostic, 'all' wholly exact), 'hf' swaps only H^f,
+    'cut:far+exact' repeats the exact row at x = 0.8 m over the far band; an unknown band is refused."""
+    from sparsewalk.algo.paper_ppo import targets_from_critic
+    from sparsewalk.eval.crossing import crossing_config
+    from sparsewalk.eval.policy_io import foot_patches, load_policy
+    from sparsewalk.env import LocomotionEnv
+    from sparsewalk.train.trainer import make_trainer
+
+    mbs = load_script("map_band_swap")
+    parts = [mbs.band_rows(b) for b in ("behind", "under", "mid", "far")]
+    assert int(sum(r.long() for r in parts).max()) == 1 and bool(sum(r.long() for r in parts).min() == 1)
+    assert torch.equal(mbs.band_rows("near"), parts[0] | parts[1]) and int(parts[3].sum()) == 6  # x 0.85-1.1 m
+    with pytest.raises(SystemExit, match="unknown band"):
+        mbs.band_rows("sideways")
+    t = make_trainer(tiny_paper, quiet=True)
+    t.save()
+    t.env.close()
+    student, cfg, _ = load_policy(f"{tiny_paper.train.run_dir}/policy.pt")
+    teacher_path, _ = _teacher_checkpoint(tiny_paper, tmp_path)
+    env = LocomotionEnv(crossing_config(cfg, "gaps", 0, 2, 1, 0.8), seed=2)
+    obs = env.reset()
+    got = {}
+    for arm in ("none", "all", "far", "hf", "cut:far+exact"):
+        act = mbs.swap_actor(student, cfg, str(teacher_path), arm)
+        act.bind(env)
+        act(obs)
+        got[arm] = act.maps(obs)
+    env.close()
+    tg = targets_from_critic(obs["critic"])
+    gt, rc = tg["hb"], got["none"][0]
+    far = mbs.band_rows("far")
+    torch.testing.assert_close(got["all"][0], gt)
+    torch.testing.assert_close(got["far"][0][:, far], gt[:, far])
+    torch.testing.assert_close(got["far"][0][:, ~far], rc[:, ~far])
+    torch.testing.assert_close(got["hf"][0], rc)
+    torch.testing.assert_close(got["hf"][1].reshape(2, -1), tg["hf"])
+    torch.testing.assert_close(got["none"][1], foot_patches(rc, act.feet()))
+    cut = got["cut:far+exact"][0]
+    torch.testing.assert_close(cut[:, ~far], gt[:, ~far])
+    torch.testing.assert_close(cut[:, far], gt[:, 26:27].expand(-1, 6, -1))

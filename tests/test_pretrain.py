@@ -210,6 +210,41 @@ def test_a_driving_student_takes_the_steps_and_the_teachers_actions_are_still_re
                                 driver=student, driver_share=2.0, progress=False)
 
 
+def test_a_teacher_actor_on_the_drivers_map_can_drive_and_the_labelling_teachers_actions_are_recorded(small):
+    """``driver_teacher_actor``: another hmap_gt policy's actor, on the driving student's reconstruction, takes the
+    steps (``GraftActor``); the labels are still the recording teacher's on the exact maps."""
+    from sparsewalk.algo.actor_critic import ActorCritic
+    from sparsewalk.algo.paper_ppo import teacher_input
+    from sparsewalk.env.observations import obs_dims
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train import checkpoint as ckpt
+    from sparsewalk.train.pretrain import record_teacher_rollouts
+
+    t = get_preset("hmap_gt")
+    t = dataclasses.replace(t, ppo=dataclasses.replace(t.ppo, actor_hidden=(32,), critic_hidden=(32,)))
+    a, c = obs_dims(t.env)
+    torch.manual_seed(4)
+    other = ActorCritic(a, c, 12, (32,), (32,), 0.5, True)
+    with torch.no_grad():
+        other.actor[-1].bias.fill_(0.8)  # a driving actor nothing like the labelling teacher
+    path = small["dir"] / "other.pt"
+    ckpt.save(path, {"config": t.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0,
+                     "policy": other.state_dict()})
+    student = PaperPolicy.from_config(small["cfg"]).eval()
+    rec = record_teacher_rollouts(str(small["teacher"]), small["cfg"], envs=5, steps=30, tiles=1, levels=(0,), seed=5,
+                                  driver=student, driver_share=1.0, driver_teacher_actor=str(path), progress=False)
+    base = small["rec"]
+    torch.testing.assert_close(rec.history[0], base.history[0])
+    assert (rec.history[10:].float() - base.history[10:].float()).abs().max() > 0.1
+    own = record_teacher_rollouts(str(small["teacher"]), small["cfg"], envs=5, steps=30, tiles=1, levels=(0,),
+                                  seed=5, driver=student, driver_share=1.0, progress=False)
+    assert (rec.history[10:].float() - own.history[10:].float()).abs().max() > 0.1  # not the student's own actor
+    teacher = load_policy(small["teacher"])[0]
+    want = teacher.action_mean(teacher_input(rec.history.float(), rec.critic.float()))
+    torch.testing.assert_close(rec.teacher_mu.float(), want, atol=2e-3, rtol=2e-3)
+
+
 def test_pretrain_command_refuses_a_driver_share_without_a_driver(small, capsys):
     from sparsewalk.cli import main
 
@@ -217,6 +252,8 @@ def test_pretrain_command_refuses_a_driver_share_without_a_driver(small, capsys)
             str(small["dir"] / "x.pt"), "--driver-share", "0.5"]
     assert main(args) == 2
     assert "--driver-share 0.5 needs --driver" in capsys.readouterr().err
+    assert main(args[:-2] + ["--driver-teacher-actor", str(small["teacher"])]) == 2
+    assert "needs --driver (the student whose reconstruction that actor reads)" in capsys.readouterr().err
 
 
 def test_recordings_concatenate_side_by_side_for_daggers_aggregated_data_set(small, capsys):

@@ -103,6 +103,10 @@ class EvalCommand:
     """Crossing eval, diagnostic for a policy with a terrain reconstructor: feed its estimator the ground-truth
     H^b instead of its reconstruction (as AdaSmpl does in training), to tell reconstruction errors from policy
     errors. The report says so; the reconstruction MAE is still measured."""
+    teacher_actor: str | None = None
+    """Crossing eval, diagnostic for a policy with a terrain reconstructor: an ``hmap_gt`` checkpoint whose actor
+    acts on this policy's reconstruction (H^b as reconstructed, H^f read off it around the feet) in place of the
+    policy's own estimator and actor, to tell whether its map would carry a better actor. The report says so."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -206,6 +210,9 @@ class PretrainCommand:
     """A depth student that drives a share of the recorded steps (DAgger); the teacher's actions are recorded."""
     driver_share: float = 0.0
     """With --driver: the probability, per env and step, that the driver's action is the one taken."""
+    driver_teacher_actor: str = ""
+    """With --driver: an hmap_gt checkpoint whose actor drives on the driver's reconstruction (the teacher-actor
+    diagnostic of `sparsewalk eval --teacher-actor`) in place of the driver's own actor."""
     seed: int = 7
     """Seeds the tiles, the robots and the training order (the eval's tiles are seed 1: keep away from it)."""
     stage: str = "reconstructor"
@@ -643,10 +650,16 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
 
     types = list(SWEEP_TYPES) if cmd.terrain == "all" else [resolve_type(cmd.terrain)]
     levels = list(range(10)) if cmd.level == -1 else [cmd.level]
+    if cmd.teacher_actor is not None and cmd.gt_map:
+        raise ConfigError("invalid options: --teacher-actor and --gt-map are two diagnostics; allowed one of them")
     try:
         act = deterministic_actor(policy, gt_map=cmd.gt_map)
     except ValueError as e:
         raise ConfigError(f"invalid option --gt-map for {cmd.checkpoint} (preset {cfg.preset!r}): {e}") from None
+    if cmd.teacher_actor is not None:
+        from sparsewalk.eval.policy_io import graft_actor
+
+        act = graft_actor(policy, cfg, cmd.teacher_actor)
     cells = [(t, lv) for t in types for lv in levels]
     if cmd.batch and len(cells) > 1:
         rows = evaluate_sweep(act, cfg, cells, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
@@ -654,7 +667,8 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     else:
         rows = [evaluate_crossing(act, cfg, t, lv, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
                                   progress=not cmd.quiet) for t, lv in cells]
-    rows = [r | ({"map_input": "ground_truth"} if cmd.gt_map else {}) for r in rows]
+    rows = [r | ({"map_input": "ground_truth"} if cmd.gt_map else {})
+            | ({"teacher_actor": cmd.teacher_actor} if cmd.teacher_actor else {}) for r in rows]
     prefix = Path(cmd.out) if cmd.out else Path(cmd.checkpoint).with_name("crossing_report")
     jp, mp = write_crossing(rows, prefix, cmd.checkpoint)
     print(crossing_markdown(rows, cmd.checkpoint))
@@ -662,7 +676,8 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     if len({r["terrain"] for r in rows}) > 1 or len({r["level"] for r in rows}) > 1:
         from sparsewalk.eval.matrix import matrix_path, plot_matrix
 
-        png = plot_matrix(rows, matrix_path(jp), cmd.checkpoint + (" (--gt-map)" if cmd.gt_map else ""))
+        tag = " (--gt-map)" if cmd.gt_map else f" (--teacher-actor {cmd.teacher_actor})" if cmd.teacher_actor else ""
+        png = plot_matrix(rows, matrix_path(jp), cmd.checkpoint + tag)
         print(f"wrote {png}")
     keys = ("success_rate", "traversal_rate", "mev") + (("mae_cm",) if all("mae_cm" in x for x in rows) else ())
     r = rows[-1] if len(rows) == 1 else {k: sum(x[k] for x in rows) / len(rows) for k in keys}
@@ -865,7 +880,8 @@ def _pretrain(argv: list[str]) -> int:
                         recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
-                        gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share, threads=cmd.threads,
+                        gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share,
+                        driver_teacher_actor=cmd.driver_teacher_actor, threads=cmd.threads,
                         relabel=cmd.relabel, keep_epochs=cmd.keep_epochs,
                         recon_edge_weight=None if cmd.recon_edge_weight == -1 else cmd.recon_edge_weight,
                         new_reconstructor=cmd.new_reconstructor,

@@ -110,6 +110,8 @@ def _cross(act, env: LocomotionEnv, desc: str, progress: bool) -> dict:
     edge violations, reconstruction error sums)."""
     if hasattr(act, "reset"):
         act.reset()
+    if hasattr(act, "bind"):  # an actor that reads the robots' state (GraftActor: the feet's place)
+        act.bind(env)
     obs = env.reset()
     pool, n = env.pool, env.num_envs
     start = pool.sparse_start[env.tile]
@@ -242,6 +244,11 @@ def crossing_markdown(rows: list[dict], checkpoint: str) -> str:
         lines += ["", "**Diagnostic run (`--gt-map`):** the estimator was fed the ground-truth H^b instead of the "
                   "reconstruction, so these rates are not the deployable policy's; the MAE is still that of its "
                   "reconstruction."]
+    grafts = sorted({r["teacher_actor"] for r in rows if "teacher_actor" in r})
+    if grafts:
+        lines += ["", f"**Diagnostic run (`--teacher-actor {grafts[0]}`):** that teacher's actor acted on this "
+                  "checkpoint's reconstruction (H^b as reconstructed, H^f read off it around the feet), in place of "
+                  "the checkpoint's own estimator and actor; the MAE is that of its reconstruction."]
     return "\n".join(lines) + "\n"
 
 

@@ -87,6 +87,73 @@ class Actor:
                 v[ended] = 0.0
 
 
+def foot_patches(hb: torch.Tensor, feet: torch.Tensor) -> torch.Tensor:
+    """H^f (N, 4, 5, 5) read off body maps ``hb`` (N, 33, 17) by bilinear interpolation: each foot's 5 x 5 patch
+    (:func:`~sparsewalk.sensors.heightmap.foot_points`) around ``feet`` (N, 4, 2), the feet's xy in the robot's
+    yaw-aligned frame relative to the base [m]. Points beyond the map read its border."""
+    from sparsewalk.sensors.heightmap import BODY_RES, BODY_SHAPE, BODY_X, BODY_Y, FOOT_SHAPE, foot_points
+
+    n = hb.shape[0]
+    pts = feet[:, :, None, :] + foot_points()[None, None]  # (N, 4, 25, 2) yaw frame
+    rows = (pts[..., 0] - BODY_X[0]) / BODY_RES  # fractional H^b indices
+    cols = (pts[..., 1] - BODY_Y[0]) / BODY_RES
+    grid = torch.stack([cols / (BODY_SHAPE[1] - 1), rows / (BODY_SHAPE[0] - 1)], -1) * 2 - 1  # (x = cols, y = rows)
+    out = torch.nn.functional.grid_sample(hb[:, None], grid.view(n, 4 * 25, 1, 2), mode="bilinear",
+                                          padding_mode="border", align_corners=True)
+    return out.view(n, 4, *FOOT_SHAPE)
+
+
+class GraftActor(Actor):
+    """A diagnostic depth policy: the student's T-RCr maps the terrain, and a teacher's actor (an ``hmap_gt`` MLP)
+    acts on that map, H^b the reconstruction itself and H^f read off it around the feet (:func:`foot_patches`),
+    read with the teacher's view of the pits (``ViewedTeacher``). It answers whether the student's map would carry
+    a better actor than its own. The feet's place relative to the base is the one thing it takes from the
+    simulator (:meth:`bind`); on a robot the leg kinematics and the IMU's roll and pitch give it."""
+
+    def __init__(self, student, teacher) -> None:
+        super().__init__(student)
+        self.teacher = teacher
+        self.env = None
+
+    def bind(self, env) -> None:
+        """The env whose robots it drives (for the feet's place): :func:`~sparsewalk.eval.crossing._cross`."""
+        self.env = env
+
+    def feet(self) -> torch.Tensor:
+        """(N, 4, 2) the feet's xy relative to the base in the robot's yaw-aligned frame [m]."""
+        s = self.env.state
+        yaw = s.rpy[:, 2]
+        rel = s.foot_pos[..., :2] - s.base_pos[:, None, :2]
+        c, sn = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
+        return torch.stack([c * rel[..., 0] + sn * rel[..., 1], -sn * rel[..., 0] + c * rel[..., 1]], -1)
+
+    def maps(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(H^b (N, 33, 17), H^f (N, 4, 5, 5)) the teacher acts on: the reconstruction and H^f read off it (a
+        what-if subclass puts other maps here: scripts/map_band_swap.py)."""
+        return self.last_map, foot_patches(self.last_map, self.feet())
+
+    @torch.no_grad()
+    def __call__(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.env is None:
+            raise RuntimeError("GraftActor needs bind(env) before its first step (it reads the feet's place)")
+        super().__call__(obs)  # the student's step: its recurrent state and its map (last_map)
+        hb, hf = self.maps(obs)
+        n = hb.shape[0]
+        return self.teacher.action_mean(torch.cat([obs["policy"], hb.reshape(n, -1), hf.reshape(n, -1)], -1))
+
+
+def graft_actor(student, cfg: Config, teacher_path: str) -> GraftActor:
+    """:class:`GraftActor` of the student ``student`` (config ``cfg``) and the ``hmap_gt`` teacher at
+    ``teacher_path``; a :class:`~sparsewalk.train.checkpoint.CheckpointError` says what does not fit."""
+    from sparsewalk.env.observations import obs_dims
+    from sparsewalk.train.trainer import teacher_for
+
+    if isinstance(student, ActorCritic) or student.trcr is None:
+        raise ckpt.CheckpointError("the teacher-actor diagnostic needs a student with a terrain reconstructor (a "
+                                   "paper model with --model.map-source reconstruction)")
+    return GraftActor(student, teacher_for(teacher_path, cfg, obs_dims(cfg.env)[0]))
+
+
 def deterministic_actor(policy, gt_map: bool = False) -> Actor:
     """The :class:`Actor` of a loaded policy (either model kind). ``gt_map`` (a diagnostic for a policy with a
     reconstructor) feeds its estimator the ground-truth H^b instead of the reconstruction, as AdaSmpl does in

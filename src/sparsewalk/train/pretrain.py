@@ -133,14 +133,17 @@ def record_config(cfg: Config, envs: int, tiles: int) -> Config:
 @torch.no_grad()
 def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, steps: int = 400, tiles: int = 4,
                             levels: tuple[int, ...] = tuple(range(10)), seed: int = 7, noise: float = 0.0,
-                            driver=None, driver_share: float = 0.0, progress: bool = True) -> Recording:
+                            driver=None, driver_share: float = 0.0, driver_teacher_actor: str = "",
+                            progress: bool = True) -> Recording:
     """``steps`` control steps of ``envs`` robots driven by the ``hmap_gt`` teacher at ``teacher_path`` (its
     action mean plus Gaussian noise of std ``noise``), in the env of the student config ``cfg``, split evenly
     over every type x ``levels`` cell. ``seed`` draws the tiles: keep it away from
     the eval's (1) so that the sweep stays on unseen tiles. With a ``driver`` (a depth student, as
     :func:`~sparsewalk.eval.policy_io.load_policy` returns it), each env at each step takes the driver's action
     instead with probability ``driver_share`` (DAgger: the states the student reaches, labelled with the
-    teacher's actions, which are recorded either way)."""
+    teacher's actions, which are recorded either way). ``driver_teacher_actor`` (an ``hmap_gt`` checkpoint) makes
+    the driver the teacher-actor diagnostic: that checkpoint's actor on the driver's reconstruction
+    (:class:`~sparsewalk.eval.policy_io.GraftActor`), so that its T-RCr learns the states that policy reaches."""
     from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.train.trainer import foot_target, load_teacher
@@ -159,9 +162,11 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
         raise ConfigError(f"invalid value driver_share={driver_share}: allowed 0 <= driver_share <= 1")
     drive = None
     if driver is not None and driver_share > 0:
-        from sparsewalk.eval.policy_io import deterministic_actor
+        from sparsewalk.eval.policy_io import deterministic_actor, graft_actor
 
-        drive = deterministic_actor(driver)
+        drive = graft_actor(driver, cfg, driver_teacher_actor) if driver_teacher_actor else deterministic_actor(driver)
+        if driver_teacher_actor:
+            drive.bind(env)
     history = torch.zeros(steps, n, env.policy_obs_dim, dtype=torch.float16)
     hb = torch.zeros(steps, n, *BODY_SHAPE, dtype=torch.float16)
     dones = torch.zeros(steps, n, dtype=torch.bool)
@@ -522,7 +527,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500,
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
-                 gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0,
+                 gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0, driver_teacher_actor: str = "",
                  extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
                  keep_epochs: bool = False, recon_edge_weight: float | None = None, new_reconstructor: str = "",
                  val_recording: str = "", progress: bool = True) -> dict:
@@ -537,7 +542,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     ``out``'s config. ``new_reconstructor`` (a depth CNN of :data:`~sparsewalk.models.paper.DEPTH_CNNS`) starts T-RCr
     afresh with that CNN (seeded by ``seed``) and keeps every other block of the student; written into ``out``'s
     config (``model.depth_cnn``). ``val_recording`` (an existing recording, on other tiles) holds out all of its envs
-    and none of the training recordings'. ``threads`` > 0 also sets the recording's physics threads
+    and none of the training recordings'. ``driver_teacher_actor``: the driver is that ``hmap_gt`` checkpoint's actor on
+    the driver's reconstruction (:func:`record_teacher_rollouts`). ``threads`` > 0 also sets the recording's physics threads
     (``sim.nthread``; 0: every core)."""
     from pathlib import Path
 
@@ -549,6 +555,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
 
     if driver_share and not driver:
         raise ConfigError(f"--driver-share {driver_share} needs --driver (the student that drives that share)")
+    if driver_teacher_actor and not driver:
+        raise ConfigError(f"--driver-teacher-actor {driver_teacher_actor} needs --driver (the student whose "
+                          "reconstruction that actor reads)")
     if stage not in STAGES:
         raise ConfigError(f"unknown stage {stage!r}: allowed {', '.join(STAGES)}")
     if relabel and stage != "student":
@@ -596,7 +605,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                                   f"student's camera (preset {cfg.preset!r}): allowed a student checkpoint of it")
         sim = dataclasses.replace(cfg.sim, nthread=threads) if threads else cfg.sim
         rec = record_teacher_rollouts(teacher, dataclasses.replace(cfg, sim=sim), envs=envs, steps=steps, tiles=tiles, levels=levels, seed=seed,
-                                      noise=noise, driver=drv, driver_share=driver_share, progress=progress)
+                                      noise=noise, driver=drv, driver_share=driver_share,
+                                      driver_teacher_actor=driver_teacher_actor, progress=progress)
         print(f"recorded {rec.steps:,} env steps ({envs} envs x {steps} steps, {len(rec.cells)} cells), "
               f"{len(rec.frames):,} depth frame pairs in {time.perf_counter() - t0:.0f} s", flush=True)
         if recording:
@@ -630,7 +640,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             **({"relabelled": True} if relabel else {}),
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
-            "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
+            "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}),
+            **({"driver_teacher_actor": driver_teacher_actor} if driver_teacher_actor else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
             "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}),
             "recon_edge_weight": cfg.model.recon_edge_weight,
             **({"new_reconstructor": new_reconstructor} if new_reconstructor else {}),

@@ -563,16 +563,22 @@ def foot_target(kind: str, env: LocomotionEnv, critic_obs: torch.Tensor) -> torc
 def load_teacher(cfg: Config, env: LocomotionEnv):
     """The ``--train.teacher`` policy, checked against the student's observations (an :class:`ActorCritic`, or a
     :class:`ViewedTeacher` around one when it reads the pits another way than the student's maps)."""
+    return teacher_for(cfg.train.teacher, cfg, env.policy_obs_dim)
+
+
+def teacher_for(path: str, cfg: Config, history_dim: int):
+    """The ``hmap_gt`` teacher at ``path``, frozen, for a student with config ``cfg`` whose o_t history has
+    ``history_dim`` values: checked against them, and read through its own view of the pits
+    (:func:`teacher_on_maps`). A :class:`CheckpointError` says what does not fit."""
     from sparsewalk.env.observations import HEIGHTMAP_DIM
     from sparsewalk.eval.policy_io import load_policy
 
-    teacher, tcfg, _ = load_policy(cfg.train.teacher)
-    path = cfg.train.teacher
+    teacher, tcfg, _ = load_policy(path)
     if not isinstance(teacher, ActorCritic) or not tcfg.env.policy_heightmaps:
         raise ckpt.CheckpointError(
             f"teacher {path} (preset {tcfg.preset!r}) is not an MLP policy over the ground-truth maps: allowed a "
             "checkpoint of preset 'hmap_gt' (--model.kind mlp with --env.policy-heightmaps)")
-    want = env.policy_obs_dim + HEIGHTMAP_DIM
+    want = history_dim + HEIGHTMAP_DIM
     got = in_features(teacher.actor)
     if got != want or tcfg.env.obs.history != cfg.env.obs.history:
         raise ckpt.CheckpointError(
@@ -580,7 +586,7 @@ def load_teacher(cfg: Config, env: LocomotionEnv):
             f"{want} (history of {cfg.env.obs.history}): pass --env.obs.history {tcfg.env.obs.history}")
     for p in teacher.parameters():
         p.requires_grad_(False)
-    return teacher_on_maps(teacher, tcfg, cfg, env.policy_obs_dim, path)
+    return teacher_on_maps(teacher, tcfg, cfg, history_dim, path)
 
 
 class ViewedTeacher(torch.nn.Module):
