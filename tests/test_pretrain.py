@@ -9,25 +9,31 @@ import torch
 from sparsewalk.config import ConfigError, get_preset
 
 
-@pytest.fixture
-def small(tmp_path):
-    """A proposed_campaign student config with small networks, a tiny hmap_gt teacher beside it, and a recording
-    of 5 robots (one per sparse type at level 0) over 30 steps."""
+def _tiny_teacher(path, seed: int, tweak) -> None:
+    """A tiny hmap_gt MLP policy (seeded, ``tweak(actor)`` applied without gradient) saved as a slim checkpoint."""
     from sparsewalk.algo.actor_critic import ActorCritic
     from sparsewalk.env.observations import obs_dims
     from sparsewalk.train import checkpoint as ckpt
-    from sparsewalk.train.pretrain import record_teacher_rollouts
 
     t = get_preset("hmap_gt")
     t = dataclasses.replace(t, ppo=dataclasses.replace(t.ppo, actor_hidden=(32,), critic_hidden=(32,)))
     a, c = obs_dims(t.env)
-    torch.manual_seed(3)
+    torch.manual_seed(seed)
     teacher = ActorCritic(a, c, 12, (32,), (32,), 0.5, True)
     with torch.no_grad():
-        teacher.actor[-1].weight.mul_(0.01)  # near the default pose: the robots stand
-    path = tmp_path / "teacher.pt"
+        tweak(teacher.actor)
     ckpt.save(path, {"config": t.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0,
                      "policy": teacher.state_dict()})
+
+
+@pytest.fixture
+def small(tmp_path):
+    """A proposed_campaign student config with small networks, a tiny hmap_gt teacher beside it, and a recording
+    of 5 robots (one per sparse type at level 0) over 30 steps."""
+    from sparsewalk.train.pretrain import record_teacher_rollouts
+
+    path = tmp_path / "teacher.pt"
+    _tiny_teacher(path, 3, lambda actor: actor[-1].weight.mul_(0.01))  # near the default pose: the robots stand
     s = get_preset("proposed_campaign")
     s = dataclasses.replace(s, sim=dataclasses.replace(s.sim, nthread=1),
                             ppo=dataclasses.replace(s.ppo, actor_hidden=(32,), critic_hidden=(32,)))
@@ -213,24 +219,13 @@ def test_a_driving_student_takes_the_steps_and_the_teachers_actions_are_still_re
 def test_a_teacher_actor_on_the_drivers_map_can_drive_and_the_labelling_teachers_actions_are_recorded(small):
     """``driver_teacher_actor``: another hmap_gt policy's actor, on the driving student's reconstruction, takes the
     steps (``GraftActor``); the labels are still the recording teacher's on the exact maps."""
-    from sparsewalk.algo.actor_critic import ActorCritic
     from sparsewalk.algo.paper_ppo import teacher_input
-    from sparsewalk.env.observations import obs_dims
     from sparsewalk.eval.policy_io import load_policy
     from sparsewalk.models.paper import PaperPolicy
-    from sparsewalk.train import checkpoint as ckpt
     from sparsewalk.train.pretrain import record_teacher_rollouts
 
-    t = get_preset("hmap_gt")
-    t = dataclasses.replace(t, ppo=dataclasses.replace(t.ppo, actor_hidden=(32,), critic_hidden=(32,)))
-    a, c = obs_dims(t.env)
-    torch.manual_seed(4)
-    other = ActorCritic(a, c, 12, (32,), (32,), 0.5, True)
-    with torch.no_grad():
-        other.actor[-1].bias.fill_(0.8)  # a driving actor nothing like the labelling teacher
     path = small["dir"] / "other.pt"
-    ckpt.save(path, {"config": t.to_dict(), "iteration": 0, "env_steps": 0, "wall_time": 0.0,
-                     "policy": other.state_dict()})
+    _tiny_teacher(path, 4, lambda actor: actor[-1].bias.fill_(0.8))  # an actor nothing like the labelling teacher
     student = PaperPolicy.from_config(small["cfg"]).eval()
     rec = record_teacher_rollouts(str(small["teacher"]), small["cfg"], envs=5, steps=30, tiles=1, levels=(0,), seed=5,
                                   driver=student, driver_share=1.0, driver_teacher_actor=str(path), progress=False)
