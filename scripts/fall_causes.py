@@ -67,10 +67,11 @@ def fall_table(checkpoint: str, terrain: str, level: int, robots: int, tiles: in
         return inner(s)
 
     env._terminated = spy
-    act = deterministic_actor(policy, gt_map=gt_map)
     if teacher_actor:
         act = graft_actor(policy, cfg, teacher_actor)
         act.bind(env)
+    else:
+        act = deterministic_actor(policy, gt_map=gt_map)
     obs = env.reset()
     start = env.pool.sparse_start[env.tile]
     live = torch.ones(env.num_envs, dtype=torch.bool)

@@ -47,32 +47,41 @@ def box_blur(maps: torch.Tensor, k: int) -> torch.Tensor:
     return f.avg_pool2d(f.pad(maps[:, None], (k // 2,) * 4, mode="replicate"), k, 1)[:, 0]
 
 
-def swap_actor(student, cfg, teacher: str, arm: str):
-    """A ``GraftActor`` whose maps follow the arm spec (see the module doc)."""
+def swap_actor(base, arm: str):
+    """A ``GraftActor`` with the student and teacher of ``base`` (:func:`~sparsewalk.eval.policy_io.graft_actor`)
+    whose maps follow the arm spec (see the module doc); the spec is parsed once, not at every step."""
     from sparsewalk.algo.paper_ppo import targets_from_critic
-    from sparsewalk.eval.policy_io import GraftActor, foot_patches, graft_actor
-    from sparsewalk.sensors.heightmap import BODY_X, BODY_RES
+    from sparsewalk.eval.policy_io import GraftActor, foot_patches
+    from sparsewalk.sensors.heightmap import BODY_RES, BODY_X
 
-    base = graft_actor(student, cfg, teacher)
+    kind, names, k, source = "bands", arm, 0, "exact"
+    if arm in ("none", "hf"):
+        kind = arm
+    elif arm.startswith("blur"):
+        kind = "blur"
+        k_text, _, names = arm[4:].partition(":")
+        k = int(k_text)
+    elif arm.startswith("cut:"):
+        kind = "cut"
+        names, _, rest = arm[4:].partition("+")
+        source = "exact" if rest == "exact" else "reconstruction"
+    rows = None if kind in ("none", "hf") else band_rows(names)[None, :, None]
+    row_08 = int(round((0.8 - BODY_X[0]) / BODY_RES))  # the row at x = 0.8 m
 
     class Swapped(GraftActor):
         def maps(self, obs):
             tg = targets_from_critic(obs["critic"])
-            rc, hb = self.last_map, self.last_map
-            hf = None
-            if arm == "hf":
-                hf = tg["hf"].view(-1, 4, 5, 5)
-            elif arm.startswith("blur"):
-                k, _, names = arm[4:].partition(":")
-                hb = torch.where(band_rows(names)[None, :, None], box_blur(tg["hb"], int(k)), tg["hb"])
-            elif arm.startswith("cut:"):
-                names, _, rest = arm[4:].partition("+")
-                src = tg["hb"] if rest == "exact" else rc
-                k = int(round((0.8 - BODY_X[0]) / BODY_RES))  # the row at x = 0.8 m
-                hb = torch.where(band_rows(names)[None, :, None], src[:, k:k + 1], src)
-            elif arm != "none":
-                hb = torch.where(band_rows(arm)[None, :, None], tg["hb"], rc)
-            return hb, hf if hf is not None else foot_patches(hb, self.feet())
+            rc = hb = self.last_map
+            if kind == "hf":
+                return hb, tg["hf"].view(-1, 4, 5, 5)
+            if kind == "blur":
+                hb = torch.where(rows, box_blur(tg["hb"], k), tg["hb"])
+            elif kind == "cut":
+                src = tg["hb"] if source == "exact" else rc
+                hb = torch.where(rows, src[:, row_08:row_08 + 1], src)
+            elif kind == "bands":
+                hb = torch.where(rows, tg["hb"], rc)
+            return hb, foot_patches(hb, self.feet())
 
     return Swapped(base.policy, base.teacher)
 
@@ -90,13 +99,14 @@ def main() -> None:
     p.add_argument("--out", default=None, help="write the arms' lines as JSON here")
     a = p.parse_args()
     from sparsewalk.eval.crossing import evaluate_crossing
-    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.eval.policy_io import graft_actor, load_policy
 
     torch.set_num_threads(1)
     student, cfg, _ = load_policy(a.checkpoint)
+    base = graft_actor(student, cfg, a.teacher)  # the teacher is read once for every arm
     rows = []
     for arm in a.arms:
-        r = evaluate_crossing(swap_actor(student, cfg, a.teacher, arm), cfg, a.terrain, a.level, robots=a.robots,
+        r = evaluate_crossing(swap_actor(base, arm), cfg, a.terrain, a.level, robots=a.robots,
                               tiles=a.tiles, seed=a.seed, progress=False)
         rows.append({"arm": arm, "success_rate": r["success_rate"], "traversal_rate": r["traversal_rate"],
                      "mae_cm": r.get("mae_cm")})

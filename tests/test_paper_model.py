@@ -979,7 +979,7 @@ def test_map_band_swap_puts_the_exact_map_in_the_named_bands_only(tiny_paper, tm
     'cut:far+exact' repeats the exact row at x = 0.8 m over the far band; an unknown band is refused."""
     from sparsewalk.algo.paper_ppo import targets_from_critic
     from sparsewalk.eval.crossing import crossing_config
-    from sparsewalk.eval.policy_io import foot_patches, load_policy
+    from sparsewalk.eval.policy_io import foot_patches, graft_actor, load_policy
     from sparsewalk.env import LocomotionEnv
     from sparsewalk.train.trainer import make_trainer
 
@@ -997,8 +997,9 @@ def test_map_band_swap_puts_the_exact_map_in_the_named_bands_only(tiny_paper, tm
     env = LocomotionEnv(crossing_config(cfg, "gaps", 0, 2, 1, 0.8), seed=2)
     obs = env.reset()
     got = {}
+    base = graft_actor(student, cfg, str(teacher_path))
     for arm in ("none", "all", "far", "hf", "cut:far+exact"):
-        act = mbs.swap_actor(student, cfg, str(teacher_path), arm)
+        act = mbs.swap_actor(base, arm)
         act.bind(env)
         act(obs)
         got[arm] = act.maps(obs)

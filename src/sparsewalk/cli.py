@@ -652,14 +652,15 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     levels = list(range(10)) if cmd.level == -1 else [cmd.level]
     if cmd.teacher_actor is not None and cmd.gt_map:
         raise ConfigError("invalid options: --teacher-actor and --gt-map are two diagnostics; allowed one of them")
-    try:
-        act = deterministic_actor(policy, gt_map=cmd.gt_map)
-    except ValueError as e:
-        raise ConfigError(f"invalid option --gt-map for {cmd.checkpoint} (preset {cfg.preset!r}): {e}") from None
     if cmd.teacher_actor is not None:
         from sparsewalk.eval.policy_io import graft_actor
 
         act = graft_actor(policy, cfg, cmd.teacher_actor)
+    else:
+        try:
+            act = deterministic_actor(policy, gt_map=cmd.gt_map)
+        except ValueError as e:
+            raise ConfigError(f"invalid option --gt-map for {cmd.checkpoint} (preset {cfg.preset!r}): {e}") from None
     cells = [(t, lv) for t in types for lv in levels]
     if cmd.batch and len(cells) > 1:
         rows = evaluate_sweep(act, cfg, cells, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,

@@ -164,9 +164,11 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     if driver is not None and driver_share > 0:
         from sparsewalk.eval.policy_io import deterministic_actor, graft_actor
 
-        drive = graft_actor(driver, cfg, driver_teacher_actor) if driver_teacher_actor else deterministic_actor(driver)
         if driver_teacher_actor:
+            drive = graft_actor(driver, cfg, driver_teacher_actor)
             drive.bind(env)
+        else:
+            drive = deterministic_actor(driver)
     history = torch.zeros(steps, n, env.policy_obs_dim, dtype=torch.float16)
     hb = torch.zeros(steps, n, *BODY_SHAPE, dtype=torch.float16)
     dones = torch.zeros(steps, n, dtype=torch.bool)
