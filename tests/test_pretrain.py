@@ -172,6 +172,13 @@ def test_offline_distillation_trains_every_block_but_the_critic_towards_the_teac
         pretrain_student(pol, old_rec, cfg, epochs=1, progress=False)
     with pytest.raises(ConfigError, match="allowed 0 <= gt_share"):
         pretrain_student(pol, rec, cfg, epochs=1, gt_share=1.5, progress=False)
+    # freeze_reconstructor: T-RCr stays as it is, the estimator and the actor still learn, and it trains again after
+    before = {n: p.detach().clone() for n, p in pol.named_parameters()}
+    pretrain_student(pol, rec, cfg, epochs=1, batch_envs=5, chunk=10, lr=3e-3, val_share=0.0, progress=False,
+                     freeze_reconstructor=True)
+    for n, p in pol.named_parameters():
+        assert torch.equal(p, before[n]) == n.startswith(("critic", "log_std", "trcr.")), n
+    assert all(p.requires_grad for p in pol.trcr.parameters())
 
 
 def test_pretrain_command_stage_student_and_its_bad_input(small, capsys):
@@ -191,6 +198,8 @@ def test_pretrain_command_stage_student_and_its_bad_input(small, capsys):
     assert "unknown stage 'bogus': allowed reconstructor, student" in capsys.readouterr().err
     assert main(args + ["--lr-decay", "0"]) == 2
     assert "0 < --lr-decay <= 1" in capsys.readouterr().err
+    assert main(args[:-2] + ["--freeze-reconstructor"]) == 2  # --stage reconstructor
+    assert "allowed it with --stage student" in capsys.readouterr().err
 
 
 def test_a_driving_student_takes_the_steps_and_the_teachers_actions_are_still_recorded(small):
@@ -240,6 +249,28 @@ def test_a_teacher_actor_on_the_drivers_map_can_drive_and_the_labelling_teachers
     torch.testing.assert_close(rec.teacher_mu.float(), want, atol=2e-3, rtol=2e-3)
 
 
+def test_a_label_pair_labels_and_drives_the_recording_with_the_teachers_actor_on_its_own_map(small):
+    """``label_pair``: the labels are the teacher's actor on that student's reconstruction, the pair of
+    ``driver_teacher_actor``, and the pair takes the steps: the same states as that pair driving, other labels."""
+    from sparsewalk.models.paper import PaperPolicy
+    from sparsewalk.train.pretrain import record_teacher_rollouts
+
+    teacher = small["dir"] / "mapped.pt"  # an actor that reads the maps: a reconstruction and the exact map differ
+    _tiny_teacher(teacher, 4, lambda actor: actor[0].weight[:, small["rec"].history.shape[-1]:].mul_(20))
+    torch.manual_seed(3)
+    student = PaperPolicy.from_config(small["cfg"]).eval()
+    kw = dict(envs=5, steps=30, tiles=1, levels=(0,), seed=5, progress=False)
+    paired = record_teacher_rollouts(str(teacher), small["cfg"], label_pair=student, **kw)
+    driven = record_teacher_rollouts(str(teacher), small["cfg"], driver=student, driver_share=1.0,
+                                     driver_teacher_actor=str(teacher), **kw)
+    torch.testing.assert_close(paired.history, driven.history)  # the pair drove both
+    taken = paired.critic[1:, :, 33:45].float()  # o_t+1's previous action: the one taken at t
+    kept = ~paired.dones[:-1]
+    torch.testing.assert_close(taken[kept], paired.teacher_mu[:-1][kept].float(), atol=3e-3, rtol=3e-3)
+    gap = (paired.teacher_mu.float() - driven.teacher_mu.float()).abs()  # on its map, not on the exact maps
+    assert gap.mean() > 0.05
+
+
 def test_pretrain_command_refuses_a_driver_share_without_a_driver(small, capsys):
     from sparsewalk.cli import main
 
@@ -249,6 +280,9 @@ def test_pretrain_command_refuses_a_driver_share_without_a_driver(small, capsys)
     assert "--driver-share 0.5 needs --driver" in capsys.readouterr().err
     assert main(args[:-2] + ["--driver-teacher-actor", str(small["teacher"])]) == 2
     assert "needs --driver (the student whose reconstruction that actor reads)" in capsys.readouterr().err
+    assert main(args[:-2] + ["--label-pair", str(small["teacher"]), "--recording", str(small["dir"] / "r.pt"),
+                             "--epochs", "0"]) == 2
+    assert "--label-pair" in (err := capsys.readouterr().err) and "is not a depth student" in err
 
 
 def test_recordings_concatenate_side_by_side_for_daggers_aggregated_data_set(small, capsys):

@@ -213,6 +213,10 @@ class PretrainCommand:
     driver_teacher_actor: str = ""
     """With --driver: an hmap_gt checkpoint whose actor drives on the driver's reconstruction (the teacher-actor
     diagnostic of `sparsewalk eval --teacher-actor`) in place of the driver's own actor."""
+    label_pair: str = ""
+    """A depth student: the recorded labels are --teacher's actor on this student's reconstruction (the pair of
+    `sparsewalk eval --teacher-actor`) instead of --teacher on the exact maps, a labeller whose actions depend only
+    on what a depth student sees; the pair also takes the steps --driver does not. Train on it with --gt-share 0."""
     seed: int = 7
     """Seeds the tiles, the robots and the training order (the eval's tiles are seed 1: keep away from it)."""
     stage: str = "reconstructor"
@@ -238,6 +242,9 @@ class PretrainCommand:
     student's own T-RCr. OUT's config records the CNN: continue online with the same --model.depth-cnn."""
     gt_share: float = 0.3
     """--stage student: share of the env time lines whose estimator sees the ground-truth H^b (AdaSmpl's switch)."""
+    freeze_reconstructor: bool = False
+    """--stage student: T-RCr's weights do not train (the estimator, whose proprioception encoder also feeds T-RCr,
+    and the actor do), e.g. on --label-pair labels, which were computed on that T-RCr's map."""
     epochs: int = 10
     """Passes over the recordings; 0: record only (needs --recording), e.g. several DAgger recordings in parallel
     before one training run over them all."""
@@ -882,7 +889,8 @@ def _pretrain(argv: list[str]) -> int:
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share,
-                        driver_teacher_actor=cmd.driver_teacher_actor, threads=cmd.threads,
+                        driver_teacher_actor=cmd.driver_teacher_actor, label_pair=cmd.label_pair,
+                        freeze_reconstructor=cmd.freeze_reconstructor, threads=cmd.threads,
                         relabel=cmd.relabel, keep_epochs=cmd.keep_epochs,
                         recon_edge_weight=None if cmd.recon_edge_weight == -1 else cmd.recon_edge_weight,
                         new_reconstructor=cmd.new_reconstructor,

@@ -134,7 +134,7 @@ def record_config(cfg: Config, envs: int, tiles: int) -> Config:
 def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, steps: int = 400, tiles: int = 4,
                             levels: tuple[int, ...] = tuple(range(10)), seed: int = 7, noise: float = 0.0,
                             driver=None, driver_share: float = 0.0, driver_teacher_actor: str = "",
-                            progress: bool = True) -> Recording:
+                            label_pair=None, progress: bool = True) -> Recording:
     """``steps`` control steps of ``envs`` robots driven by the ``hmap_gt`` teacher at ``teacher_path`` (its
     action mean plus Gaussian noise of std ``noise``), in the env of the student config ``cfg``, split evenly
     over every type x ``levels`` cell. ``seed`` draws the tiles: keep it away from
@@ -143,7 +143,11 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     instead with probability ``driver_share`` (DAgger: the states the student reaches, labelled with the
     teacher's actions, which are recorded either way). ``driver_teacher_actor`` (an ``hmap_gt`` checkpoint) makes
     the driver the teacher-actor diagnostic: that checkpoint's actor on the driver's reconstruction
-    (:class:`~sparsewalk.eval.policy_io.GraftActor`), so that its T-RCr learns the states that policy reaches."""
+    (:class:`~sparsewalk.eval.policy_io.GraftActor`), so that its T-RCr learns the states that policy reaches.
+    ``label_pair`` (a depth student) makes the labelling teacher that pair: the ``teacher_path`` teacher's actor on
+    ``label_pair``'s reconstruction, whose actions are a function of what a depth student observes (the depth frames
+    and proprioception; the feet's place is the legs' kinematics), not of the exact maps. The pair's actions are
+    recorded as ``teacher_mu`` and taken wherever the driver does not drive."""
     from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.train.trainer import foot_target, load_teacher
@@ -160,10 +164,14 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     n = env.num_envs
     if not 0.0 <= driver_share <= 1.0:
         raise ConfigError(f"invalid value driver_share={driver_share}: allowed 0 <= driver_share <= 1")
+    from sparsewalk.eval.policy_io import deterministic_actor, graft_actor
+
+    label = None
+    if label_pair is not None:
+        label = graft_actor(label_pair, cfg, teacher_path)
+        label.bind(env)
     drive = None
     if driver is not None and driver_share > 0:
-        from sparsewalk.eval.policy_io import deterministic_actor, graft_actor
-
         if driver_teacher_actor:
             drive = graft_actor(driver, cfg, driver_teacher_actor)
             drive.bind(env)
@@ -196,7 +204,7 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
         if foot is None:
             foot = torch.zeros(steps, n, f.shape[-1], dtype=torch.float16)
         foot[t] = f.half()
-        mu = teacher.action_mean(teacher_input(hist, crit))
+        mu = label(obs) if label is not None else teacher.action_mean(teacher_input(hist, crit))
         teacher_mu[t] = mu.half()
         a = mu + noise * torch.randn(mu.shape, generator=gen) if noise > 0 else mu
         if drive is not None:
@@ -204,8 +212,9 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
             a = torch.where(by_driver[:, None], drive(obs), a)
         res = env.step(a)
         dones[t] = res.terminated | res.truncated
-        if drive is not None:
-            drive.done(dones[t])
+        for actor in (drive, label):
+            if actor is not None:
+                actor.done(dones[t])
         next_obs[t] = torch.where(dones[t][:, None], res.final_critic_obs[:, :45], res.obs["critic"][:, :45]).half()
         obs = res.obs
     env.close()
@@ -423,7 +432,8 @@ def _chunk_storage(rec: Recording, envs: torch.Tensor, t0: int, t1: int, h0: dic
 def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, batch_envs: int = 32,
                      chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1, gt_share: float = 0.3,
                      val_share: float = 0.1, seed: int = 0, max_grad_norm: float = 1.0, progress: bool = True,
-                     on_epoch=None, val_rec: Recording | None = None) -> list[dict]:
+                     on_epoch=None, val_rec: Recording | None = None,
+                     freeze_reconstructor: bool = False) -> list[dict]:
     """Offline distillation of the whole student (``--stage student``): every block but the critic (T-RCr, the
     estimator, the actor) trains on the recording with the online distillation's losses
     (:meth:`PaperPPO.supervised_losses`: MSE to the teacher's recorded action means, T-RCr's and the estimator's
@@ -431,7 +441,9 @@ def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, b
     :meth:`PaperPPO.replay`. In each piece a share ``gt_share`` of the env time lines feeds the estimator the
     ground-truth H^b instead of the reconstruction (AdaSmpl's switch). The value loss needs returns, which a
     recording has not: the critic stays as it is. Rows as :func:`pretrain_reconstructor`'s plus the action MSE;
-    ``val_rec`` as there."""
+    ``val_rec`` as there. ``freeze_reconstructor`` keeps T-RCr's weights as they are: for labels that were
+    computed on that T-RCr's own map (``--label-pair``), which a changed map would match less. Its z^prop input comes
+    from the estimator's proprioception encoder, which still trains, so the map still moves a little."""
     from sparsewalk.algo.paper_ppo import PaperPPO
 
     if policy.trcr is None:
@@ -442,7 +454,9 @@ def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, b
     if not 0.0 <= gt_share <= 1.0:
         raise ConfigError(f"invalid value gt_share={gt_share}: allowed 0 <= gt_share <= 1")
     algo = PaperPPO(policy, cfg.ppo, cfg.model, distill=True)
-    params = [p for n, p in policy.named_parameters() if not n.startswith(("critic", "log_std"))]
+    frozen = ("critic", "log_std") + (("trcr.",) if freeze_reconstructor else ())
+    params = [p for n, p in policy.named_parameters() if not n.startswith(frozen)]
+    kept = [p for p in policy.trcr.parameters() if p.requires_grad] if freeze_reconstructor else []
 
     def chunk_losses(envs, t0, t1, state, gen):
         use_gt = torch.rand(len(envs), generator=gen) < gt_share
@@ -455,11 +469,15 @@ def pretrain_student(policy, rec: Recording, cfg: Config, *, epochs: int = 10, b
     evaluate, val_share = _evaluator(lambda r, ids: evaluate_student(policy, r, cfg, ids, chunk), rec, val_rec,
                                      val_share)
     policy.train()
+    for p in kept:
+        p.requires_grad_(False)
     try:
         return _fit(rec, params, chunk_losses, policy.initial_state, evaluate, what="student", epochs=epochs,
                     batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, val_share=val_share, seed=seed,
                     max_grad_norm=max_grad_norm, progress=progress, on_epoch=on_epoch)
     finally:
+        for p in kept:
+            p.requires_grad_(True)
         policy.eval()
 
 
@@ -525,12 +543,24 @@ def _read_recording(path: str, mmap: bool = False) -> Recording:
         raise ckpt.CheckpointError(f"cannot read the recording {path}: {e} (delete it to record anew)") from e
 
 
+def _depth_student(path: str, cfg: Config, flag: str):
+    """The policy at ``path`` (``flag`` names the option in the error), refused unless it is a depth student with
+    the camera of ``cfg``."""
+    from sparsewalk.eval.policy_io import load_policy
+
+    pol, pcfg, _ = load_policy(path)
+    if getattr(pol, "trcr", None) is None or pcfg.env.depth != cfg.env.depth:
+        raise ConfigError(f"{flag} {path} (preset {pcfg.preset!r}) is not a depth student with this student's camera "
+                          f"(preset {cfg.preset!r}): allowed a student checkpoint of it")
+    return pol
+
+
 def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_campaign", out: str,
                  recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500,
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0, driver_teacher_actor: str = "",
-                 extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
+                 label_pair: str = "", freeze_reconstructor: bool = False, extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
                  keep_epochs: bool = False, recon_edge_weight: float | None = None, new_reconstructor: str = "",
                  val_recording: str = "", progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
@@ -545,7 +575,10 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     afresh with that CNN (seeded by ``seed``) and keeps every other block of the student; written into ``out``'s
     config (``model.depth_cnn``). ``val_recording`` (an existing recording, on other tiles) holds out all of its envs
     and none of the training recordings'. ``driver_teacher_actor``: the driver is that ``hmap_gt`` checkpoint's actor on
-    the driver's reconstruction (:func:`record_teacher_rollouts`). ``threads`` > 0 also sets the recording's physics threads
+    the driver's reconstruction (:func:`record_teacher_rollouts`). ``label_pair`` (a depth student checkpoint): the
+    recording's labels are ``teacher``'s actor on that student's reconstruction (:func:`record_teacher_rollouts`); it
+    labels a new recording only. ``freeze_reconstructor`` (``stage`` 'student'): T-RCr does not train.
+    ``threads`` > 0 also sets the recording's physics threads
     (``sim.nthread``; 0: every core)."""
     from pathlib import Path
 
@@ -560,6 +593,14 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     if driver_teacher_actor and not driver:
         raise ConfigError(f"--driver-teacher-actor {driver_teacher_actor} needs --driver (the student whose "
                           "reconstruction that actor reads)")
+    if label_pair and recording and Path(recording).is_file():
+        raise ConfigError(f"--label-pair labels a new recording, and {recording} exists already: allowed a new "
+                          "--recording path")
+    if freeze_reconstructor and stage != "student":
+        raise ConfigError(f"--freeze-reconstructor keeps T-RCr out of --stage student's training; --stage {stage} "
+                          "trains nothing else: allowed it with --stage student")
+    if label_pair and relabel:
+        raise ConfigError("--label-pair and --relabel both set the labels: allowed one of them")
     if stage not in STAGES:
         raise ConfigError(f"unknown stage {stage!r}: allowed {', '.join(STAGES)}")
     if relabel and stage != "student":
@@ -599,16 +640,14 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         rec, recorded = _read_recording(recording, mmap=bool(extra_recordings)), False
         print(f"recording {recording}: {rec.steps:,} env steps, {len(rec.frames):,} depth frame pairs", flush=True)
     else:
-        drv, recorded = None, True
-        if driver:
-            drv, dcfg, _ = load_policy(driver)
-            if getattr(drv, "trcr", None) is None or dcfg.env.depth != cfg.env.depth:
-                raise ConfigError(f"--driver {driver} (preset {dcfg.preset!r}) is not a depth student with this "
-                                  f"student's camera (preset {cfg.preset!r}): allowed a student checkpoint of it")
+        recorded = True
+        drv = _depth_student(driver, cfg, "--driver") if driver else None
+        pair = _depth_student(label_pair, cfg, "--label-pair") if label_pair else None
         sim = dataclasses.replace(cfg.sim, nthread=threads) if threads else cfg.sim
         rec = record_teacher_rollouts(teacher, dataclasses.replace(cfg, sim=sim), envs=envs, steps=steps, tiles=tiles, levels=levels, seed=seed,
                                       noise=noise, driver=drv, driver_share=driver_share,
-                                      driver_teacher_actor=driver_teacher_actor, progress=progress)
+                                      driver_teacher_actor=driver_teacher_actor, label_pair=pair,
+                                      progress=progress)
         print(f"recorded {rec.steps:,} env steps ({envs} envs x {steps} steps, {len(rec.cells)} cells), "
               f"{len(rec.frames):,} depth frame pairs in {time.perf_counter() - t0:.0f} s", flush=True)
         if recording:
@@ -643,8 +682,10 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}),
-            **({"driver_teacher_actor": driver_teacher_actor} if driver_teacher_actor else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
+            **({"driver_teacher_actor": driver_teacher_actor} if driver_teacher_actor else {}),
+            **({"label_pair": label_pair} if label_pair else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
             "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}),
+            **({"freeze_reconstructor": True} if freeze_reconstructor else {}),
             "recon_edge_weight": cfg.model.recon_edge_weight,
             **({"new_reconstructor": new_reconstructor} if new_reconstructor else {}),
             **({"val_recording": val_recording} if val_recording else {}), "rows": []}
@@ -662,7 +703,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     common = dict(epochs=epochs, batch_envs=batch_envs, chunk=chunk, lr=lr, lr_decay=lr_decay, seed=seed,
                   progress=progress, on_epoch=save, val_rec=val_rec)
     if stage == "student":
-        pretrain_student(policy, rec, cfg, gt_share=gt_share, **common)
+        pretrain_student(policy, rec, cfg, gt_share=gt_share, freeze_reconstructor=freeze_reconstructor, **common)
     else:
         pretrain_reconstructor(policy, rec, edge_weight=cfg.model.recon_edge_weight, **common)
     return info
