@@ -259,7 +259,7 @@ def test_a_label_pair_labels_and_drives_the_recording_with_the_teachers_actor_on
     _tiny_teacher(teacher, 4, lambda actor: actor[0].weight[:, small["rec"].history.shape[-1]:].mul_(20))
     torch.manual_seed(3)
     student = PaperPolicy.from_config(small["cfg"]).eval()
-    kw = dict(envs=5, steps=30, tiles=1, levels=(0,), seed=5, progress=False)
+    kw = {"envs": 5, "steps": 30, "tiles": 1, "levels": (0,), "seed": 5, "progress": False}
     paired = record_teacher_rollouts(str(teacher), small["cfg"], label_pair=student, **kw)
     driven = record_teacher_rollouts(str(teacher), small["cfg"], driver=student, driver_share=1.0,
                                      driver_teacher_actor=str(teacher), **kw)

@@ -560,7 +560,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0, driver_teacher_actor: str = "",
-                 label_pair: str = "", freeze_reconstructor: bool = False, extra_recordings: tuple[str, ...] = (), relabel: bool = False, threads: int = 0,
+                 label_pair: str = "", freeze_reconstructor: bool = False, extra_recordings: tuple[str, ...] = (),
+                 relabel: bool = False, threads: int = 0,
                  keep_epochs: bool = False, recon_edge_weight: float | None = None, new_reconstructor: str = "",
                  val_recording: str = "", progress: bool = True) -> dict:
     """``sparsewalk pretrain``: the student (the slim policy ``student``, or a new one of ``preset`` started from
@@ -683,7 +684,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}),
             **({"driver_teacher_actor": driver_teacher_actor} if driver_teacher_actor else {}),
-            **({"label_pair": label_pair} if label_pair else {}), "stage": stage, "epochs": epochs, "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
+            **({"label_pair": label_pair} if label_pair else {}), "stage": stage, "epochs": epochs,
+            "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
             "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}),
             **({"freeze_reconstructor": True} if freeze_reconstructor else {}),
             "recon_edge_weight": cfg.model.recon_edge_weight,
