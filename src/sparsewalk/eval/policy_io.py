@@ -142,16 +142,19 @@ class GraftActor(Actor):
         return self.teacher.action_mean(torch.cat([obs["policy"], hb.reshape(n, -1), hf.reshape(n, -1)], -1))
 
 
-def graft_actor(student, cfg: Config, teacher_path: str) -> GraftActor:
-    """:class:`GraftActor` of the student ``student`` (config ``cfg``) and the ``hmap_gt`` teacher at
-    ``teacher_path``; a :class:`~sparsewalk.train.checkpoint.CheckpointError` says what does not fit."""
+def graft_actor(student, cfg: Config, teacher) -> GraftActor:
+    """:class:`GraftActor` of the student ``student`` (config ``cfg``) and the ``hmap_gt`` teacher ``teacher``: the
+    path of its checkpoint, or the teacher :func:`~sparsewalk.train.trainer.teacher_for` already loaded for ``cfg``;
+    a :class:`~sparsewalk.train.checkpoint.CheckpointError` says what does not fit."""
     from sparsewalk.env.observations import obs_dims
     from sparsewalk.train.trainer import teacher_for
 
     if isinstance(student, ActorCritic) or student.trcr is None:
         raise ckpt.CheckpointError("the teacher-actor diagnostic needs a student with a terrain reconstructor (a "
                                    "paper model with --model.map-source reconstruction)")
-    return GraftActor(student, teacher_for(teacher_path, cfg, obs_dims(cfg.env)[0]))
+    if isinstance(teacher, (str, Path)):
+        teacher = teacher_for(str(teacher), cfg, obs_dims(cfg.env)[0])
+    return GraftActor(student, teacher)
 
 
 def deterministic_actor(policy, gt_map: bool = False) -> Actor:

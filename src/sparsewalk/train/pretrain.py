@@ -168,7 +168,7 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
 
     label = None
     if label_pair is not None:
-        label = graft_actor(label_pair, cfg, teacher_path)
+        label = graft_actor(label_pair, cfg, teacher)  # the teacher loaded above, on the pair's map
         label.bind(env)
     drive = None
     if driver is not None and driver_share > 0:
