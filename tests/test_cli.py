@@ -271,6 +271,27 @@ def test_capped_openmp_threads_make_idle_workers_sleep_unless_the_user_chose(mon
     assert "OMP_WAIT_POLICY" not in os.environ
 
 
+def test_a_thread_count_on_the_command_line_also_bounds_and_quiets_openmp(monkeypatch):
+    """``--threads N`` / ``--train.torch-threads N`` set OMP_NUM_THREADS (and so PASSIVE waits) when it is unset,
+    before torch loads; a variable the user set, a zero (every core) and a flag without a count are left alone."""
+    from sparsewalk.cli import share_cores_quietly
+
+    for argv in (["pretrain", "--threads", "1"], ["train", "--train.torch-threads=1", "--preset", "hmap_gt"]):
+        monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+        monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+        share_cores_quietly(argv)
+        assert os.environ["OMP_NUM_THREADS"] == "1" and os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    share_cores_quietly(["pretrain", "--threads", "1"])
+    assert os.environ["OMP_NUM_THREADS"] == "2"
+    for argv in (["pretrain", "--threads", "0"], ["pretrain", "--threads"]):
+        monkeypatch.delenv("OMP_NUM_THREADS")
+        monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+        share_cores_quietly(argv)
+        assert "OMP_NUM_THREADS" not in os.environ and "OMP_WAIT_POLICY" not in os.environ
+        monkeypatch.setenv("OMP_NUM_THREADS", "2")
+
+
 def test_the_default_torch_threads_follow_omp_num_threads(monkeypatch):
     from sparsewalk.train.trainer import set_threads
 

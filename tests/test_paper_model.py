@@ -973,6 +973,61 @@ def test_teacher_actor_diagnostic_acts_with_the_teacher_on_the_students_map(tiny
     assert "allowed one of them" in capsys.readouterr().err
 
 
+def test_a_pair_floor_shows_every_reconstructed_cell_below_it_as_the_teachers_pit(tiny_paper, tmp_path, capsys):
+    """``graft_actor(..., floor=F)`` / ``eval --teacher-actor-floor F``: the teacher's actor sees the reconstruction
+    with every cell below F at the teacher's lowest map value (here the shared floor, the teacher reading pits at
+    their depth), H^f read off that map; a floor below the teacher's own or above 0, and the option without
+    --teacher-actor, are refused, each naming what is allowed."""
+    import json
+
+    from sparsewalk.cli import main
+    from sparsewalk.config import ConfigError
+    from sparsewalk.eval.crossing import crossing_config
+    from sparsewalk.eval.policy_io import foot_patches, graft_actor, load_policy
+    from sparsewalk.env import LocomotionEnv
+    from sparsewalk.train.trainer import make_trainer
+
+    t = make_trainer(tiny_paper, quiet=True)
+    t.save()
+    t.env.close()
+    ck = f"{tiny_paper.train.run_dir}/policy.pt"
+    teacher_path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
+    student, cfg, _ = load_policy(ck)
+    own = cfg.env.obs.heightmap_floor
+    plain, floored = graft_actor(student, cfg, str(teacher_path)), graft_actor(student, cfg, teacher, floor=-0.3)
+    env = LocomotionEnv(crossing_config(cfg, "gaps", 0, 3, 1, 0.8), seed=2)
+    for act in (plain, floored):
+        act.bind(env)
+    obs = env.reset()
+    a = floored(obs)
+    hb, hf = floored.maps(obs)
+    n = hb.shape[0]
+    torch.testing.assert_close(a, teacher.action_mean(torch.cat([obs["policy"], hb.reshape(n, -1),
+                                                                 hf.reshape(n, -1)], -1)))
+    torch.testing.assert_close(plain(obs), plain.teacher.action_mean(torch.cat(
+        [obs["policy"], plain.last_map.reshape(n, -1), foot_patches(plain.last_map, plain.feet()).reshape(n, -1)],
+        -1)))
+    # an untrained T-RCr reads no pit: a map across the floor shows what the floor changes
+    floored.last_map = torch.linspace(-1.0, 0.2, hb.numel()).view_as(hb)
+    want = torch.where(floored.last_map < -0.3, torch.full_like(hb, own), floored.last_map)
+    hb, hf = floored.maps(obs)
+    torch.testing.assert_close(hb, want)
+    torch.testing.assert_close(hf, foot_patches(want, floored.feet()))
+    assert bool((hb == own).any()) and bool((hb > -0.3).any())
+    env.close()
+    for bad in (own - 0.1, 0.0):
+        with pytest.raises(ConfigError, match="allowed from the teacher's own floor"):
+            graft_actor(student, cfg, teacher, floor=bad)
+    out = tmp_path / "floor"
+    assert main(["eval", "--checkpoint", ck, "--teacher-actor", str(teacher_path), "--teacher-actor-floor", "-0.3",
+                 "--terrain", "gaps", "--level", "0", "--robots", "2", "--tiles", "1", "--quiet", "--out",
+                 str(out)]) == 0
+    assert json.loads((tmp_path / "floor.json").read_text())["results"][0]["teacher_actor_floor"] == -0.3
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", ck, "--teacher-actor-floor", "-0.3", "--terrain", "gaps", "--quiet"]) == 2
+    assert "allowed it with --teacher-actor" in capsys.readouterr().err
+
+
 def test_map_band_swap_puts_the_exact_map_in_the_named_bands_only(tiny_paper, tmp_path, load_script):
     """``scripts/map_band_swap.py``: the bands split H^b's 33 rows without overlap; an arm's H^b is exact in its
     bands and the reconstruction elsewhere ('none' the plain diagnostic, 'all' wholly exact), 'hf' swaps only H^f,

@@ -107,6 +107,9 @@ class EvalCommand:
     """Crossing eval, diagnostic for a policy with a terrain reconstructor: an ``hmap_gt`` checkpoint whose actor
     acts on this policy's reconstruction (H^b as reconstructed, H^f read off it around the feet) in place of the
     policy's own estimator and actor, to tell whether its map would carry a better actor. The report says so."""
+    teacher_actor_floor: float | None = None
+    """With --teacher-actor: every reconstructed cell below this (h(p) - z_base [m], at or above the teacher's
+    env.obs.heightmap_floor) reads as a pit to the teacher's actor (GraftActor's floor)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -217,6 +220,9 @@ class PretrainCommand:
     """A depth student: the recorded labels are --teacher's actor on this student's reconstruction (the pair of
     `sparsewalk eval --teacher-actor`) instead of --teacher on the exact maps, a labeller whose actions depend only
     on what a depth student sees; the pair also takes the steps --driver does not. Train on it with --gt-share 0."""
+    label_pair_floor: float | None = None
+    """With --label-pair: every cell of the pair's reconstruction below this (h(p) - z_base [m], at or above the
+    teacher's env.obs.heightmap_floor) reads as a pit to the teacher's actor (GraftActor's floor)."""
     seed: int = 7
     """Seeds the tiles, the robots and the training order (the eval's tiles are seed 1: keep away from it)."""
     stage: str = "reconstructor"
@@ -659,10 +665,13 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     levels = list(range(10)) if cmd.level == -1 else [cmd.level]
     if cmd.teacher_actor is not None and cmd.gt_map:
         raise ConfigError("invalid options: --teacher-actor and --gt-map are two diagnostics; allowed one of them")
+    if cmd.teacher_actor_floor is not None and cmd.teacher_actor is None:
+        raise ConfigError(f"--teacher-actor-floor {cmd.teacher_actor_floor} is the teacher-actor diagnostic's: "
+                          "allowed it with --teacher-actor")
     if cmd.teacher_actor is not None:
         from sparsewalk.eval.policy_io import graft_actor
 
-        act = graft_actor(policy, cfg, cmd.teacher_actor)
+        act = graft_actor(policy, cfg, cmd.teacher_actor, cmd.teacher_actor_floor)
     else:
         try:
             act = deterministic_actor(policy, gt_map=cmd.gt_map)
@@ -676,7 +685,9 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
         rows = [evaluate_crossing(act, cfg, t, lv, robots=cmd.robots, tiles=cmd.tiles, vx=cmd.vx, seed=cmd.seed,
                                   progress=not cmd.quiet) for t, lv in cells]
     rows = [r | ({"map_input": "ground_truth"} if cmd.gt_map else {})
-            | ({"teacher_actor": cmd.teacher_actor} if cmd.teacher_actor else {}) for r in rows]
+            | ({"teacher_actor": cmd.teacher_actor} if cmd.teacher_actor else {})
+            | ({"teacher_actor_floor": cmd.teacher_actor_floor} if cmd.teacher_actor_floor is not None else {})
+            for r in rows]
     prefix = Path(cmd.out) if cmd.out else Path(cmd.checkpoint).with_name("crossing_report")
     jp, mp = write_crossing(rows, prefix, cmd.checkpoint)
     print(crossing_markdown(rows, cmd.checkpoint))
@@ -685,6 +696,8 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
         from sparsewalk.eval.matrix import matrix_path, plot_matrix
 
         tag = " (--gt-map)" if cmd.gt_map else f" (--teacher-actor {cmd.teacher_actor})" if cmd.teacher_actor else ""
+        if cmd.teacher_actor_floor is not None:
+            tag = tag[:-1] + f", floor {cmd.teacher_actor_floor})"
         png = plot_matrix(rows, matrix_path(jp), cmd.checkpoint + tag)
         print(f"wrote {png}")
     keys = ("success_rate", "traversal_rate", "mev") + (("mae_cm",) if all("mae_cm" in x for x in rows) else ())
@@ -890,6 +903,7 @@ def _pretrain(argv: list[str]) -> int:
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share,
                         driver_teacher_actor=cmd.driver_teacher_actor, label_pair=cmd.label_pair,
+                        label_pair_floor=cmd.label_pair_floor,
                         freeze_reconstructor=cmd.freeze_reconstructor, threads=cmd.threads,
                         relabel=cmd.relabel, keep_epochs=cmd.keep_epochs,
                         recon_edge_weight=None if cmd.recon_edge_weight == -1 else cmd.recon_edge_weight,
@@ -1264,19 +1278,28 @@ COMMANDS = {"train": _train, "eval": _eval, "play": _play, "bench": _bench, "ter
             "report": _report, "pretrain": _pretrain}
 
 
-def share_cores_quietly() -> None:
+def share_cores_quietly(argv: list[str] = ()) -> None:
     """With OMP_NUM_THREADS set (the cores are shared, e.g. an eval beside a training run), make idle OpenMP
     workers sleep rather than spin (OMP_WAIT_POLICY=PASSIVE, unless set). Some parallel regions start a team
     whatever the thread settings, and on the 2-core host its spinning worker took half a core: a depth-student
-    sweep beside a teacher sweep ran at 6.8 s per step, and at 1.1 with PASSIVE (docs/model.md). It only takes
-    effect before torch is first imported."""
+    sweep beside a teacher sweep ran at 6.8 s per step, and at 1.1 with PASSIVE (docs/model.md). A thread count on
+    the command line (``--threads N``, ``--train.torch-threads N``) sets OMP_NUM_THREADS when it is unset: two
+    ``pretrain --threads 1`` recordings side by side ran at 2.85 s per step without it and 0.55 with it (session
+    41). It only takes effect before torch is first imported."""
+    argv = list(argv)
+    for flag in ("--threads", "--train.torch-threads"):
+        for i, a in enumerate(argv):
+            n = a.split("=", 1)[1] if a.startswith(flag + "=") else argv[i + 1] if a == flag and i + 1 < len(argv) \
+                else ""
+            if n.isdigit() and int(n) > 0:
+                os.environ.setdefault("OMP_NUM_THREADS", n)
     if os.environ.get("OMP_NUM_THREADS") and "OMP_WAIT_POLICY" not in os.environ:
         os.environ["OMP_WAIT_POLICY"] = "PASSIVE"
 
 
 def main(argv: list[str] | None = None) -> int:
-    share_cores_quietly()
     argv = sys.argv[1:] if argv is None else argv
+    share_cores_quietly(argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(USAGE)
         return 0 if argv else 2

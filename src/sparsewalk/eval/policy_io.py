@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 
 from sparsewalk.algo.actor_critic import ActorCritic, actor_critic_for
-from sparsewalk.config import Config, get_preset
+from sparsewalk.config import Config, ConfigError, get_preset
 from sparsewalk.train import checkpoint as ckpt
 
 
@@ -108,12 +108,18 @@ class GraftActor(Actor):
     acts on that map, H^b the reconstruction itself and H^f read off it around the feet (:func:`foot_patches`),
     read with the teacher's view of the pits (``ViewedTeacher``). It answers whether the student's map would carry
     a better actor than its own. The feet's place relative to the base is the one thing it takes from the
-    simulator (:meth:`bind`); on a robot the leg kinematics and the IMU's roll and pitch give it."""
+    simulator (:meth:`bind`); on a robot the leg kinematics and the IMU's roll and pitch give it.
 
-    def __init__(self, student, teacher) -> None:
+    ``floor`` (h(p) - z_base [m], None: off) reads every reconstructed cell below it as ``pit_value``, the teacher's
+    lowest map value (:func:`graft_actor` sets both): a floor above the teacher's own (its
+    ``env.obs.heightmap_floor``) keeps a pit that the reconstruction reads too shallow from looking like a low
+    foothold to an actor that saw every pit at one depth (docs/model.md, "Session 41")."""
+
+    def __init__(self, student, teacher, floor: float | None = None, pit_value: float | None = None) -> None:
         super().__init__(student)
         self.teacher = teacher
         self.env = None
+        self.floor, self.pit_value = floor, pit_value
 
     def bind(self, env) -> None:
         """The env whose robots it drives (for the feet's place): :func:`~sparsewalk.eval.crossing._cross`."""
@@ -130,7 +136,12 @@ class GraftActor(Actor):
     def maps(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """(H^b (N, 33, 17), H^f (N, 4, 5, 5)) the teacher acts on: the reconstruction and H^f read off it (a
         what-if subclass puts other maps here: scripts/map_band_swap.py)."""
-        return self.last_map, foot_patches(self.last_map, self.feet())
+        hb = self.last_map
+        if self.floor is not None:
+            from sparsewalk.sensors.heightmap import coarser_view
+
+            hb = coarser_view(hb, self.floor, self.pit_value)
+        return hb, foot_patches(hb, self.feet())
 
     @torch.no_grad()
     def __call__(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -142,10 +153,10 @@ class GraftActor(Actor):
         return self.teacher.action_mean(torch.cat([obs["policy"], hb.reshape(n, -1), hf.reshape(n, -1)], -1))
 
 
-def graft_actor(student, cfg: Config, teacher) -> GraftActor:
+def graft_actor(student, cfg: Config, teacher, floor: float | None = None) -> GraftActor:
     """:class:`GraftActor` of the student ``student`` (config ``cfg``) and the ``hmap_gt`` teacher ``teacher``: the
     path of its checkpoint, or the teacher :func:`~sparsewalk.train.trainer.teacher_for` already loaded for ``cfg``;
-    a :class:`~sparsewalk.train.checkpoint.CheckpointError` says what does not fit."""
+    ``floor`` its pair floor. A :class:`~sparsewalk.train.checkpoint.CheckpointError` says what does not fit."""
     from sparsewalk.env.observations import obs_dims
     from sparsewalk.train.trainer import teacher_for
 
@@ -154,7 +165,15 @@ def graft_actor(student, cfg: Config, teacher) -> GraftActor:
                                    "paper model with --model.map-source reconstruction)")
     if isinstance(teacher, (str, Path)):
         teacher = teacher_for(str(teacher), cfg, obs_dims(cfg.env)[0])
-    return GraftActor(student, teacher)
+    if floor is None:
+        return GraftActor(student, teacher)
+    # the teacher's view of the pits: a ViewedTeacher's own, else the student's (the same)
+    own, pit = getattr(teacher, "floor", cfg.env.obs.heightmap_floor), getattr(
+        teacher, "pit_value", cfg.env.obs.heightmap_pit_value)
+    if not own <= floor < 0:
+        raise ConfigError(f"invalid pair floor {floor} m: allowed from the teacher's own floor ({own} m, its "
+                          "env.obs.heightmap_floor) up to 0 m")
+    return GraftActor(student, teacher, floor, own if pit is None else pit)
 
 
 def deterministic_actor(policy, gt_map: bool = False) -> Actor:

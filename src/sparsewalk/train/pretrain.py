@@ -134,7 +134,8 @@ def record_config(cfg: Config, envs: int, tiles: int) -> Config:
 def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, steps: int = 400, tiles: int = 4,
                             levels: tuple[int, ...] = tuple(range(10)), seed: int = 7, noise: float = 0.0,
                             driver=None, driver_share: float = 0.0, driver_teacher_actor: str = "",
-                            label_pair=None, progress: bool = True) -> Recording:
+                            label_pair=None, label_pair_floor: float | None = None,
+                            progress: bool = True) -> Recording:
     """``steps`` control steps of ``envs`` robots driven by the ``hmap_gt`` teacher at ``teacher_path`` (its
     action mean plus Gaussian noise of std ``noise``), in the env of the student config ``cfg``, split evenly
     over every type x ``levels`` cell. ``seed`` draws the tiles: keep it away from
@@ -147,7 +148,8 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     ``label_pair`` (a depth student) makes the labelling teacher that pair: the ``teacher_path`` teacher's actor on
     ``label_pair``'s reconstruction, whose actions are a function of what a depth student observes (the depth frames
     and proprioception; the feet's place is the legs' kinematics), not of the exact maps. The pair's actions are
-    recorded as ``teacher_mu`` and taken wherever the driver does not drive."""
+    recorded as ``teacher_mu`` and taken wherever the driver does not drive; ``label_pair_floor`` is the pair's floor
+    (:class:`~sparsewalk.eval.policy_io.GraftActor`)."""
     from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.train.trainer import foot_target, load_teacher
@@ -168,7 +170,7 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
 
     label = None
     if label_pair is not None:
-        label = graft_actor(label_pair, cfg, teacher)  # the teacher loaded above, on the pair's map
+        label = graft_actor(label_pair, cfg, teacher, label_pair_floor)  # the teacher loaded above, on the pair's map
         label.bind(env)
     drive = None
     if driver is not None and driver_share > 0:
@@ -560,7 +562,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0, driver_teacher_actor: str = "",
-                 label_pair: str = "", freeze_reconstructor: bool = False, extra_recordings: tuple[str, ...] = (),
+                 label_pair: str = "", label_pair_floor: float | None = None, freeze_reconstructor: bool = False,
+                 extra_recordings: tuple[str, ...] = (),
                  relabel: bool = False, threads: int = 0,
                  keep_epochs: bool = False, recon_edge_weight: float | None = None, new_reconstructor: str = "",
                  val_recording: str = "", progress: bool = True) -> dict:
@@ -578,7 +581,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     and none of the training recordings'. ``driver_teacher_actor``: the driver is that ``hmap_gt`` checkpoint's actor on
     the driver's reconstruction (:func:`record_teacher_rollouts`). ``label_pair`` (a depth student checkpoint): the
     recording's labels are ``teacher``'s actor on that student's reconstruction (:func:`record_teacher_rollouts`); it
-    labels a new recording only. ``freeze_reconstructor`` (``stage`` 'student'): T-RCr does not train.
+    labels a new recording only, read with the pair floor ``label_pair_floor``. ``freeze_reconstructor`` (``stage``
+    'student'): T-RCr does not train.
     ``threads`` > 0 also sets the recording's physics threads
     (``sim.nthread``; 0: every core)."""
     from pathlib import Path
@@ -600,6 +604,8 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
     if freeze_reconstructor and stage != "student":
         raise ConfigError(f"--freeze-reconstructor keeps T-RCr out of --stage student's training; --stage {stage} "
                           "trains nothing else: allowed it with --stage student")
+    if label_pair_floor is not None and not label_pair:
+        raise ConfigError(f"--label-pair-floor {label_pair_floor} is the label pair's: allowed it with --label-pair")
     if label_pair and relabel:
         raise ConfigError("--label-pair and --relabel both set the labels: allowed one of them")
     if stage not in STAGES:
@@ -648,6 +654,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         rec = record_teacher_rollouts(teacher, dataclasses.replace(cfg, sim=sim), envs=envs, steps=steps, tiles=tiles, levels=levels, seed=seed,
                                       noise=noise, driver=drv, driver_share=driver_share,
                                       driver_teacher_actor=driver_teacher_actor, label_pair=pair,
+                                      label_pair_floor=label_pair_floor,
                                       progress=progress)
         print(f"recorded {rec.steps:,} env steps ({envs} envs x {steps} steps, {len(rec.cells)} cells), "
               f"{len(rec.frames):,} depth frame pairs in {time.perf_counter() - t0:.0f} s", flush=True)
@@ -684,7 +691,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}),
             **({"driver_teacher_actor": driver_teacher_actor} if driver_teacher_actor else {}),
-            **({"label_pair": label_pair} if label_pair else {}), "stage": stage, "epochs": epochs,
+            **({"label_pair": label_pair} if label_pair else {}),
+            **({"label_pair_floor": label_pair_floor} if label_pair_floor is not None else {}),
+            "stage": stage, "epochs": epochs,
             "batch_envs": batch_envs, "chunk": chunk, "lr": lr,
             "lr_decay": lr_decay, **({"gt_share": gt_share} if stage == "student" else {}),
             **({"freeze_reconstructor": True} if freeze_reconstructor else {}),
