@@ -1299,7 +1299,8 @@ def share_cores_quietly(argv: list[str] = ()) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    share_cores_quietly(argv)
+    # the thread count only matters before torch loads: not for a caller that has it already (e.g. the tests)
+    share_cores_quietly(argv if "torch" not in sys.modules else ())
     if not argv or argv[0] in ("-h", "--help"):
         print(USAGE)
         return 0 if argv else 2
