@@ -507,6 +507,21 @@ def test_info_prints_every_block(capsys):
     assert int(out.strip().splitlines()[-1].split("=")[1]) > 1_000_000
 
 
+def _saved_student_and_teacher(tiny_paper, tmp_path):
+    """A tiny depth student saved as its run's policy.pt and an (untrained) hmap_gt teacher beside it, for the
+    teacher-actor diagnostic's tests: (student checkpoint, student, its config, teacher path, teacher)."""
+    from sparsewalk.eval.policy_io import load_policy
+    from sparsewalk.train.trainer import make_trainer
+
+    t = make_trainer(tiny_paper, quiet=True)
+    t.save()
+    t.env.close()
+    ck = f"{tiny_paper.train.run_dir}/policy.pt"
+    teacher_path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
+    student, cfg, _ = load_policy(ck)
+    return ck, student, cfg, teacher_path, teacher
+
+
 def _teacher_checkpoint(tiny_paper, tmp_path):
     """An (untrained) hmap_gt MLP policy with the tiny config's sizes, saved as a slim checkpoint."""
     from sparsewalk.algo.actor_critic import ActorCritic
@@ -925,16 +940,10 @@ def test_teacher_actor_diagnostic_acts_with_the_teacher_on_the_students_map(tiny
 
     from sparsewalk.cli import main
     from sparsewalk.eval.crossing import crossing_config
-    from sparsewalk.eval.policy_io import foot_patches, graft_actor, load_policy
+    from sparsewalk.eval.policy_io import foot_patches, graft_actor
     from sparsewalk.env import LocomotionEnv
-    from sparsewalk.train.trainer import make_trainer
 
-    t = make_trainer(tiny_paper, quiet=True)
-    t.save()
-    t.env.close()
-    ck = f"{tiny_paper.train.run_dir}/policy.pt"
-    teacher_path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
-    student, cfg, _ = load_policy(ck)
+    ck, student, cfg, teacher_path, teacher = _saved_student_and_teacher(tiny_paper, tmp_path)
     act = graft_actor(student, cfg, str(teacher_path))
     env = LocomotionEnv(crossing_config(cfg, "gaps", 0, 3, 1, 0.8), seed=2)
     act.bind(env)
@@ -983,16 +992,10 @@ def test_a_pair_floor_shows_every_reconstructed_cell_below_it_as_the_teachers_pi
     from sparsewalk.cli import main
     from sparsewalk.config import ConfigError
     from sparsewalk.eval.crossing import crossing_config
-    from sparsewalk.eval.policy_io import foot_patches, graft_actor, load_policy
+    from sparsewalk.eval.policy_io import foot_patches, graft_actor
     from sparsewalk.env import LocomotionEnv
-    from sparsewalk.train.trainer import make_trainer
 
-    t = make_trainer(tiny_paper, quiet=True)
-    t.save()
-    t.env.close()
-    ck = f"{tiny_paper.train.run_dir}/policy.pt"
-    teacher_path, teacher = _teacher_checkpoint(tiny_paper, tmp_path)
-    student, cfg, _ = load_policy(ck)
+    ck, student, cfg, teacher_path, teacher = _saved_student_and_teacher(tiny_paper, tmp_path)
     own = cfg.env.obs.heightmap_floor
     plain, floored = graft_actor(student, cfg, str(teacher_path)), graft_actor(student, cfg, teacher, floor=-0.3)
     env = LocomotionEnv(crossing_config(cfg, "gaps", 0, 3, 1, 0.8), seed=2)
@@ -1034,9 +1037,8 @@ def test_map_band_swap_puts_the_exact_map_in_the_named_bands_only(tiny_paper, tm
     'cut:far+exact' repeats the exact row at x = 0.8 m over the far band; an unknown band is refused."""
     from sparsewalk.algo.paper_ppo import targets_from_critic
     from sparsewalk.eval.crossing import crossing_config
-    from sparsewalk.eval.policy_io import foot_patches, graft_actor, load_policy
+    from sparsewalk.eval.policy_io import foot_patches, graft_actor
     from sparsewalk.env import LocomotionEnv
-    from sparsewalk.train.trainer import make_trainer
 
     mbs = load_script("map_band_swap")
     parts = [mbs.band_rows(b) for b in ("behind", "under", "mid", "far")]
@@ -1044,11 +1046,7 @@ def test_map_band_swap_puts_the_exact_map_in_the_named_bands_only(tiny_paper, tm
     assert torch.equal(mbs.band_rows("near"), parts[0] | parts[1]) and int(parts[3].sum()) == 6  # x 0.85-1.1 m
     with pytest.raises(SystemExit, match="unknown band"):
         mbs.band_rows("sideways")
-    t = make_trainer(tiny_paper, quiet=True)
-    t.save()
-    t.env.close()
-    student, cfg, _ = load_policy(f"{tiny_paper.train.run_dir}/policy.pt")
-    teacher_path, _ = _teacher_checkpoint(tiny_paper, tmp_path)
+    _, student, cfg, teacher_path, _ = _saved_student_and_teacher(tiny_paper, tmp_path)
     env = LocomotionEnv(crossing_config(cfg, "gaps", 0, 2, 1, 0.8), seed=2)
     obs = env.reset()
     got = {}

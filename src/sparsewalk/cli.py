@@ -695,9 +695,9 @@ def _eval_crossing(cmd: EvalCommand, policy, cfg: Config) -> int:
     if len({r["terrain"] for r in rows}) > 1 or len({r["level"] for r in rows}) > 1:
         from sparsewalk.eval.matrix import matrix_path, plot_matrix
 
-        tag = " (--gt-map)" if cmd.gt_map else f" (--teacher-actor {cmd.teacher_actor})" if cmd.teacher_actor else ""
-        if cmd.teacher_actor_floor is not None:
-            tag = tag[:-1] + f", floor {cmd.teacher_actor_floor})"
+        floor = "" if cmd.teacher_actor_floor is None else f", floor {cmd.teacher_actor_floor}"
+        tag = (" (--gt-map)" if cmd.gt_map else f" (--teacher-actor {cmd.teacher_actor}{floor})" if cmd.teacher_actor
+               else "")
         png = plot_matrix(rows, matrix_path(jp), cmd.checkpoint + tag)
         print(f"wrote {png}")
     keys = ("success_rate", "traversal_rate", "mev") + (("mae_cm",) if all("mae_cm" in x for x in rows) else ())
@@ -1287,10 +1287,10 @@ def share_cores_quietly(argv: list[str] = ()) -> None:
     ``pretrain --threads 1`` recordings side by side ran at 2.85 s per step without it and 0.55 with it (session
     41). It only takes effect before torch is first imported."""
     argv = list(argv)
-    for flag in ("--threads", "--train.torch-threads"):
-        for i, a in enumerate(argv):
-            n = a.split("=", 1)[1] if a.startswith(flag + "=") else argv[i + 1] if a == flag and i + 1 < len(argv) \
-                else ""
+    for i, a in enumerate(argv):
+        flag, eq, n = a.partition("=")
+        if flag in ("--threads", "--train.torch-threads"):
+            n = n if eq else argv[i + 1] if i + 1 < len(argv) else ""
             if n.isdigit() and int(n) > 0:
                 os.environ.setdefault("OMP_NUM_THREADS", n)
     if os.environ.get("OMP_NUM_THREADS") and "OMP_WAIT_POLICY" not in os.environ:
