@@ -124,6 +124,28 @@ def test_pretrain_command_writes_a_policy_that_warm_starts_a_student_and_reuses_
     assert "ending in .pt" in capsys.readouterr().err
 
 
+def test_a_recording_of_chosen_types_splits_its_robots_over_those_cells_only(small, capsys):
+    from sparsewalk.cli import main
+    from sparsewalk.train.pretrain import _read_recording
+
+    d = small["dir"]
+    base = ["pretrain", "--teacher", str(small["teacher"]), "--levels", "0,2", "--steps", "4", "--tiles", "1",
+            "--epochs", "0"]
+    assert main(base + ["--types", "balance_beams,gaps", "--envs", "4", "--recording", str(d / "bg.pt")]) == 0
+    assert "4 cells" in capsys.readouterr().out
+    rec = _read_recording(str(d / "bg.pt"))
+    cells = [tuple(c) for c in rec.cells]
+    assert sorted(cells) == [("balance_beams", 0), ("balance_beams", 2), ("gaps", 0), ("gaps", 2)]
+    assert sorted(rec.cell.tolist()) == [0, 1, 2, 3]  # one robot per cell
+    # bad input: a type the sweep has not, an unknown name, and robots that do not split over the cells
+    assert main(base + ["--types", "flat", "--envs", "2", "--recording", str(d / "f.pt")]) == 2
+    assert "allowed 'all' or comma-separated names of stepping_stones_low" in capsys.readouterr().err
+    assert main(base + ["--types", "lava", "--envs", "2", "--recording", str(d / "f.pt")]) == 2
+    assert "unknown terrain type 'lava'" in capsys.readouterr().err
+    assert main(base + ["--types", "gaps,balance_beams", "--envs", "6", "--recording", str(d / "f.pt")]) == 2
+    assert "multiple of the 4" in capsys.readouterr().err
+
+
 def test_the_recording_keeps_the_teachers_actions_and_the_estimators_targets(small):
     from sparsewalk.algo.paper_ppo import targets_from_critic, teacher_input
     from sparsewalk.eval.policy_io import load_policy

@@ -200,7 +200,11 @@ class PretrainCommand:
     """Comma-separated recordings (existing files, of the same --steps) trained on beside --recording: DAgger's
     aggregated data set."""
     levels: str = "0,1,2,3,4,5,6,7,8,9"
-    """Comma-separated levels recorded, of every sparse type (five, stones at two randomness settings)."""
+    """Comma-separated levels recorded, of every --types type."""
+    types: str = "all"
+    """Comma-separated sparse terrain types recorded ('all': the sweep's five, stones at two randomness
+    settings), e.g. 'balance_beams' for more data where a student falls; the robots split evenly over the
+    (type, level) cells."""
     envs: int = 500
     """Robots recorded at once, split evenly over the (type, level) cells (a multiple of their number)."""
     steps: int = 400
@@ -898,7 +902,8 @@ def _pretrain(argv: list[str]) -> int:
         # numba's pool (the depth renderer, the heightmaps) too: its idle workers spin on a shared core
         os.environ.setdefault("NUMBA_NUM_THREADS", str(cmd.threads))
     info = run_pretrain(teacher=cmd.teacher, student=cmd.student, preset=cmd.preset, out=cmd.out,
-                        recording=cmd.recording, levels=_levels(cmd.levels), envs=cmd.envs, steps=cmd.steps,
+                        recording=cmd.recording, levels=_levels(cmd.levels), types=_sweep_types(cmd.types),
+                        envs=cmd.envs, steps=cmd.steps,
                         tiles=cmd.tiles, noise=cmd.noise, seed=cmd.seed, stage=cmd.stage, epochs=cmd.epochs,
                         batch_envs=cmd.batch_envs, chunk=cmd.chunk, lr=cmd.lr, lr_decay=cmd.lr_decay,
                         gt_share=cmd.gt_share, driver=cmd.driver, driver_share=cmd.driver_share,
@@ -1153,6 +1158,19 @@ def _export_untrained(preset: str, out: Path) -> Path:
         raise ConfigError(f"this benchmark times the paper model's graph; preset {preset!r} is {cfg.model.kind!r}: "
                           "pass --onnx or a paper preset (e.g. proposed)")
     return export_onnx(PaperPolicy.from_config(cfg), cfg, out)
+
+
+def _sweep_types(text: str) -> tuple[str, ...]:
+    """--types: 'all' (the sweep's five sparse types) or comma-separated names of them (aliases resolved)."""
+    from sparsewalk.config import SWEEP_TYPES
+    from sparsewalk.terrain import resolve_type
+
+    if text == "all":
+        return SWEEP_TYPES
+    types = tuple(dict.fromkeys(resolve_type(t.strip()) for t in text.split(",") if t.strip()))
+    if not types or any(t not in SWEEP_TYPES for t in types):
+        raise ConfigError(f"invalid --types {text!r}: allowed 'all' or comma-separated names of {', '.join(SWEEP_TYPES)}")
+    return types
 
 
 def _levels(text: str) -> tuple[int, ...]:

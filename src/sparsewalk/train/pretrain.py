@@ -132,13 +132,14 @@ def record_config(cfg: Config, envs: int, tiles: int) -> Config:
 
 @torch.no_grad()
 def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, steps: int = 400, tiles: int = 4,
-                            levels: tuple[int, ...] = tuple(range(10)), seed: int = 7, noise: float = 0.0,
+                            levels: tuple[int, ...] = tuple(range(10)), types: tuple[str, ...] = SWEEP_TYPES,
+                            seed: int = 7, noise: float = 0.0,
                             driver=None, driver_share: float = 0.0, driver_teacher_actor: str = "",
                             label_pair=None, label_pair_floor: float | None = None,
                             progress: bool = True) -> Recording:
     """``steps`` control steps of ``envs`` robots driven by the ``hmap_gt`` teacher at ``teacher_path`` (its
     action mean plus Gaussian noise of std ``noise``), in the env of the student config ``cfg``, split evenly
-    over every type x ``levels`` cell. ``seed`` draws the tiles: keep it away from
+    over every ``types`` x ``levels`` cell. ``seed`` draws the tiles: keep it away from
     the eval's (1) so that the sweep stays on unseen tiles. With a ``driver`` (a depth student, as
     :func:`~sparsewalk.eval.policy_io.load_policy` returns it), each env at each step takes the driver's action
     instead with probability ``driver_share`` (DAgger: the states the student reaches, labelled with the
@@ -154,7 +155,7 @@ def record_teacher_rollouts(teacher_path: str, cfg: Config, *, envs: int = 500, 
     from sparsewalk.env.env import LocomotionEnv
     from sparsewalk.train.trainer import foot_target, load_teacher
 
-    cells = [(t, lv) for t in SWEEP_TYPES for lv in levels]
+    cells = [(t, lv) for t in types for lv in levels]
     if envs % len(cells):
         raise ConfigError(f"--envs {envs}: allowed a multiple of the {len(cells)} (type, level) cells")
     rcfg = record_config(cfg, envs, tiles)
@@ -558,7 +559,8 @@ def _depth_student(path: str, cfg: Config, flag: str):
 
 
 def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_campaign", out: str,
-                 recording: str = "", levels: tuple[int, ...] = tuple(range(10)), envs: int = 500,
+                 recording: str = "", levels: tuple[int, ...] = tuple(range(10)),
+                 types: tuple[str, ...] = SWEEP_TYPES, envs: int = 500,
                  steps: int = 400, tiles: int = 4, noise: float = 0.0, seed: int = 7, stage: str = "reconstructor",
                  epochs: int = 10, batch_envs: int = 32, chunk: int = 24, lr: float = 1e-3, lr_decay: float = 0.1,
                  gt_share: float = 0.3, driver: str = "", driver_share: float = 0.0, driver_teacher_actor: str = "",
@@ -651,8 +653,9 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
         drv = _depth_student(driver, cfg, "--driver") if driver else None
         pair = _depth_student(label_pair, cfg, "--label-pair") if label_pair else None
         sim = dataclasses.replace(cfg.sim, nthread=threads) if threads else cfg.sim
-        rec = record_teacher_rollouts(teacher, dataclasses.replace(cfg, sim=sim), envs=envs, steps=steps, tiles=tiles, levels=levels, seed=seed,
-                                      noise=noise, driver=drv, driver_share=driver_share,
+        rec = record_teacher_rollouts(teacher, dataclasses.replace(cfg, sim=sim), envs=envs, steps=steps, tiles=tiles,
+                                      levels=levels, types=types, seed=seed, noise=noise, driver=drv,
+                                      driver_share=driver_share,
                                       driver_teacher_actor=driver_teacher_actor, label_pair=pair,
                                       label_pair_floor=label_pair_floor,
                                       progress=progress)
@@ -688,6 +691,7 @@ def run_pretrain(*, teacher: str, student: str = "", preset: str = "proposed_cam
             **({"extra_recordings": list(extra_recordings)} if extra_recordings else {}),
             **({"relabelled": True} if relabel else {}),
             "record_s": record_s, "recording": recording, "levels": sorted({lv for _, lv in rec.cells}),
+            "types": list(dict.fromkeys(t for t, _ in rec.cells)),
             "envs": int(rec.dones.shape[1]), "steps": int(rec.dones.shape[0]), "tiles": tiles, "noise": noise,
             "seed": seed, **({"driver": driver, "driver_share": driver_share} if driver else {}),
             **({"driver_teacher_actor": driver_teacher_actor} if driver_teacher_actor else {}),
