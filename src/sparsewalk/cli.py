@@ -1169,7 +1169,8 @@ def _sweep_types(text: str) -> tuple[str, ...]:
         return SWEEP_TYPES
     types = tuple(dict.fromkeys(resolve_type(t.strip()) for t in text.split(",") if t.strip()))
     if not types or any(t not in SWEEP_TYPES for t in types):
-        raise ConfigError(f"invalid --types {text!r}: allowed 'all' or comma-separated names of {', '.join(SWEEP_TYPES)}")
+        raise ConfigError(f"invalid --types {text!r}: allowed 'all' or comma-separated names of "
+                          f"{', '.join(SWEEP_TYPES)}")
     return types
 
 
