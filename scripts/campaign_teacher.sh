@@ -18,7 +18,8 @@ RUN_DIR=${RUN_DIR:-$HOME/campaign/teacher38}  # teacher18 (sessions 18-21), teac
 # the actor's maps a cell off in half of the steps; teacher34cb (session 34) from teacher32h5 iteration 350, with
 # continuous training beams; teacher35nw (sessions 35-37, to iteration ~1800) from teacher34cb iteration 556, the
 # continuous beams narrower; teacher38 (session 38, the home folder was gone) from teacher35nw iteration 1400, the
-# committed policy, with the same recipe
+# committed policy, with the same recipe. If ~/campaign/teacher38 is lost, WARM=checkpoints/campaign/teacher38/policy.pt
+# (its iteration 1575, session 42) goes on from where it was swept last.
 WARM=${WARM:-checkpoints/campaign/teacher/policy.pt}  # the warm start of a new RUN_DIR
 # The recipe on top of the preset; docs/terrain.md says what each curriculum option does and why.
 RECIPE=(--preset hmap_gt_campaign "${CAMPAIGN_CURRICULUM[@]}" --env.curriculum.spawn-y-jitter 0.2
